@@ -1,0 +1,30 @@
+"""The project's exception family: every bad-input error is a :class:`RacecarError`.
+
+Each message names the file (or argument) and what is wrong with it, in one line; the command
+line prints it to stderr and exits with code 2, without a traceback.
+"""
+from __future__ import annotations
+
+
+class RacecarError(ValueError):
+    """Base class of every bad-input error of racecar-il."""
+
+
+class ConfigError(RacecarError):
+    """A bad profile name, environment variable or setting."""
+
+
+class BagError(RacecarError):
+    """A drive log (bag or real folder) that cannot be read or written as asked."""
+
+
+class DataError(RacecarError):
+    """A data set that cannot be built from the logs given."""
+
+
+class TrackError(RacecarError):
+    """A track file that is malformed or not driveable."""
+
+
+class CheckpointError(RacecarError):
+    """A checkpoint that is corrupt, unsafe, or of another model."""

@@ -1,0 +1,75 @@
+"""The main job: execute every notebook in ``notebooks/`` in order, saving each in place.
+
+``python -m lib.run_notebooks [--profile NAME] [NOTEBOOK ...]``. The profile is passed to the
+kernels through ``RACECAR_PROFILE``; figures and tables land in ``reports/`` as the notebooks
+write them. A notebook that fails is saved with its error under ``<name>.failed.ipynb`` and the
+job stops with exit code 1; the committed notebook is left as it was.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+from lib.config import REPORTS_DIR, ROOT, get_profile
+
+
+def notebooks(folder: Path = ROOT / "notebooks") -> list[Path]:
+    """The notebooks to run, in the order of their file names (01_, 02_, ...)."""
+    return sorted(p for p in folder.glob("[0-9][0-9]_*.ipynb") if ".failed" not in p.name)
+
+
+def run_one(path: Path, timeout_s: int = 3600) -> float:
+    """Execute ``path`` in place with a fresh kernel; return the wall time in seconds."""
+    import nbformat
+    from nbclient import NotebookClient
+    from nbclient.exceptions import CellExecutionError
+
+    nb = nbformat.read(path, as_version=4)
+    client = NotebookClient(nb, timeout=timeout_s, kernel_name="python3",
+                            resources={"metadata": {"path": str(path.parent)}})
+    start = time.perf_counter()
+    try:
+        client.execute()
+    except CellExecutionError:
+        nbformat.write(nb, path.with_suffix(".failed.ipynb"))
+        raise
+    tmp = path.with_name(f".{path.name}.tmp")
+    nbformat.write(nb, tmp)
+    os.replace(tmp, path)
+    return time.perf_counter() - start
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the notebooks; return the exit code."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--profile", default=None, help="smoke | default | paper")
+    parser.add_argument("notebooks", nargs="*", type=Path, help="default: all, in order")
+    args = parser.parse_args(argv)
+    profile = get_profile(args.profile)
+    os.environ["RACECAR_PROFILE"] = profile.name
+    REPORTS_DIR.mkdir(parents=True, exist_ok=True)
+    paths = args.notebooks or notebooks()
+    if not paths:
+        print("no notebooks found in notebooks/")
+        return 0
+    total = 0.0
+    for path in paths:
+        print(f"[{profile.name}] running {path.name} ...", flush=True)
+        try:
+            seconds = run_one(path)
+        except Exception as exc:  # noqa: BLE001 - report and stop the job
+            print(f"FAILED {path.name}: {str(exc).strip().splitlines()[-1] if str(exc).strip() else exc}"
+                  f"\n  (executed copy with the error: {path.with_suffix('.failed.ipynb').name})",
+                  file=sys.stderr)
+            return 1
+        total += seconds
+        print(f"  done in {seconds / 60:.1f} min", flush=True)
+    print(f"all {len(paths)} notebook(s) done in {total / 60:.1f} min; figures and tables in {REPORTS_DIR}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
