@@ -74,6 +74,11 @@ KD = 0.2
 """Derivative gain, degrees per pixel of error change per sample (the code's dt = 1)."""
 PAPER_TS = DT
 """The sample time the paper divides the derivative by (Ts = 0.04 s); the code does not."""
+PD_LATENCY_MS = 30.0
+"""Modelled processing latency of the PD on the Jetson TX2, ms: ZED grab and rectification plus
+the OpenCV pipeline in Python take about 20-40 ms on a TX2, so under one 40 ms frame period."""
+ACTUATION_MS = 20.0
+"""Modelled actuation delay (ROS message, VESC, servo PWM), ms, for every controller."""
 
 # --------------------------------------------------------------------------------------------
 # Recorded data

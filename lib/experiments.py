@@ -1,0 +1,325 @@
+"""Closed-loop grids, the gain sweep and the recorded data sets that the notebooks share.
+
+Every closed-loop number of the notebooks comes from :func:`closed_loop_grid` (cached as JSON in
+``runs/closed_loop/``, so notebook 04 can put all controllers in one table without re-running
+them), and every simulated data set from :func:`ensure_datasets` (bags under ``data/``,
+regenerated when missing or stale).
+"""
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import os
+import shutil
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from lib import config
+from lib.config import DATA_DIR, RUNS_DIR, Profile, get_profile
+
+DIRECTIONS = ("ccw", "cw")
+"""Both driving directions on a track."""
+SUMMARY_KEYS = ("laps_completed", "off_track", "mean_abs_cte_m", "rms_cte_m", "max_abs_cte_m",
+                "mean_abs_dsteer", "steer_jerk", "sim_time_s", "wall_time_s", "frames")
+"""Keys of a run summary kept in grid rows."""
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One cell of a closed-loop grid."""
+
+    speed: float
+    """Speed set point, m/s."""
+    direction: str
+    """"ccw" or "cw"."""
+    start: float
+    """Start as a fraction of the track's arc length."""
+    lighting: str
+    """"constant" or "varied"."""
+
+
+def conditions(profile: Profile | None = None, speeds=config.SPEEDS, directions=DIRECTIONS,
+               starts=None, lightings=None) -> list[Condition]:
+    """The grid speeds x directions x starts x lightings (starts and lightings from the profile)."""
+    profile = profile or get_profile()
+    starts = profile.starts if starts is None else starts
+    lightings = profile.lightings if lightings is None else lightings
+    return [Condition(float(v), d, float(s), li)
+            for v, d, s, li in itertools.product(speeds, directions, starts, lightings)]
+
+
+def build_controller(spec, track, seed: int, speed: float):
+    """A controller from ``spec``: a string for :func:`lib.control.make_controller`, or
+    ``("pd", {"kp": ..., "kd": ...})`` for a PD with other gains."""
+    if isinstance(spec, (tuple, list)):
+        kind, kwargs = spec
+        if kind != "pd":
+            raise ValueError(f"unknown controller tuple kind {kind!r}")
+        from lib.control.pd import PDController
+        return PDController(**kwargs)
+    from lib.control import make_controller
+    return make_controller(spec, track=track, seed=seed, speed=speed)
+
+
+def run_condition(spec, cond: Condition, track: str = "paper", laps: int = 1,
+                  latency_ms: float = config.PD_LATENCY_MS,
+                  actuation_ms: float = config.ACTUATION_MS, seed: int = 0,
+                  keep_trace: bool = False) -> dict:
+    """Run ``spec`` in one condition; return a row of the condition and the run summary.
+
+    With ``keep_trace`` the row also holds ``trace`` (the 25 Hz arrays of the run).
+    """
+    import torch
+
+    torch.set_num_threads(1)
+    from lib.sim.track import load_track
+    from lib.sim.world import run_closed_loop
+
+    trk = load_track(track)
+    controller = build_controller(spec, trk, seed, cond.speed)
+    result = run_closed_loop(controller, track=trk, speed=cond.speed, laps=laps, start=cond.start,
+                             direction=cond.direction, lighting=cond.lighting, seed=seed,
+                             latency_ms=latency_ms, actuation_ms=actuation_ms)
+    row = asdict(cond)
+    row["laps_asked"] = laps
+    row.update({k: result.summary[k] for k in SUMMARY_KEYS if k in result.summary})
+    row["off_track"] = int(row.get("off_track", 0))
+    if keep_trace:
+        row["trace"] = result.trace
+    return row
+
+
+def _run_star(args):
+    return run_condition(*args)
+
+
+def _spec_key(spec) -> str:
+    """A stable text for a controller spec; a model checkpoint adds its content hash."""
+    if isinstance(spec, str) and spec.startswith("model:"):
+        path = Path(spec[len("model:"):])
+        digest = hashlib.sha1(path.read_bytes()).hexdigest()[:12] if path.exists() else "missing"
+        return f"model:{path.name}:{digest}"
+    return json.dumps(spec, sort_keys=True)
+
+
+def closed_loop_grid(spec, label: str, conds: list[Condition] | None = None,
+                     profile: Profile | None = None, track: str = "paper",
+                     laps: int | None = None, latency_ms: float = config.PD_LATENCY_MS,
+                     actuation_ms: float = config.ACTUATION_MS, workers: int = 2,
+                     cache: bool = True, progress: bool = True) -> list[dict]:
+    """Run ``spec`` over a grid of conditions (default: the profile's), in parallel processes.
+
+    Returns one row per condition (see :func:`run_condition`) with ``controller = label``.
+    Results are cached in ``runs/closed_loop/<label>-<profile>.json`` under a key of everything
+    that decides them, so a second call (or another notebook) reads them back.
+    """
+    from tqdm.auto import tqdm
+
+    profile = profile or get_profile()
+    conds = conds if conds is not None else conditions(profile)
+    laps = profile.laps if laps is None else laps
+    key = hashlib.sha1(json.dumps(
+        [_spec_key(spec), [asdict(c) for c in conds], track, laps, latency_ms, actuation_ms,
+         profile.seed, _code_version()], sort_keys=True).encode()).hexdigest()[:16]
+    cache_path = RUNS_DIR / "closed_loop" / f"{label}-{profile.name}.json"
+    if cache and cache_path.exists():
+        stored = json.loads(cache_path.read_text())
+        if stored.get("key") == key:
+            return stored["rows"]
+    jobs = [(spec, c, track, laps, latency_ms, actuation_ms, profile.seed) for c in conds]
+    rows: list[dict] = []
+    bar = tqdm(total=len(jobs), desc=f"closed loop: {label}", disable=not progress)
+    if workers > 1 and len(jobs) > 1:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+            for row in pool.map(_run_star, jobs):
+                rows.append(row)
+                bar.update()
+    else:
+        for job in jobs:
+            rows.append(_run_star(job))
+            bar.update()
+    bar.close()
+    for row in rows:
+        row["controller"] = label
+        row["latency_ms"] = latency_ms
+    if cache:
+        cache_path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = cache_path.with_name(f".{cache_path.name}.tmp")
+        tmp.write_text(json.dumps({"key": key, "rows": rows}, indent=1))
+        os.replace(tmp, cache_path)
+    return rows
+
+
+def load_grid(label: str, profile: Profile | None = None) -> list[dict] | None:
+    """The cached rows of a grid run by an earlier notebook, or None."""
+    profile = profile or get_profile()
+    path = RUNS_DIR / "closed_loop" / f"{label}-{profile.name}.json"
+    return json.loads(path.read_text())["rows"] if path.exists() else None
+
+
+def aggregate(rows: list[dict], by=("controller", "speed")) -> list[dict]:
+    """Summarise grid rows per group: runs, full runs (all laps), laps, |CTE|, off-track, smoothness."""
+    groups: dict[tuple, list[dict]] = {}
+    for row in rows:
+        groups.setdefault(tuple(row[k] for k in by), []).append(row)
+    out = []
+    for key, rs in groups.items():
+        laps = np.array([r["laps_completed"] for r in rs], float)
+        asked = np.array([r["laps_asked"] for r in rs], float)
+        out.append({**dict(zip(by, key)),
+                    "runs": len(rs),
+                    "full_runs": int(np.sum(laps >= asked)),
+                    "laps_mean": float(laps.mean()),
+                    "laps_of": int(asked.max()),
+                    "mean_abs_cte_m": float(np.mean([r["mean_abs_cte_m"] for r in rs])),
+                    "max_abs_cte_m": float(np.max([r["max_abs_cte_m"] for r in rs])),
+                    "off_track": int(sum(r["off_track"] for r in rs)),
+                    "mean_abs_dsteer": float(np.mean([r["mean_abs_dsteer"] for r in rs]))})
+    return out
+
+
+def gain_sweep(gains=None, speeds=config.SPEEDS, profile: Profile | None = None,
+               track: str = "paper", laps: int | None = None, workers: int = 2) -> list[dict]:
+    """PD over the grid Kp x Kd (the profile's ``sweep_gains``) at each speed, ccw, start 0.
+
+    Returns rows with kp, kd, speed, laps_completed, mean_abs_cte_m, off_track ...
+    """
+    profile = profile or get_profile()
+    gains = profile.sweep_gains if gains is None else gains
+    laps = profile.sweep_laps if laps is None else laps
+    rows = []
+    for kp, kd in itertools.product(gains, gains):
+        conds = [Condition(float(v), "ccw", 0.0, "constant") for v in speeds]
+        for row in closed_loop_grid(("pd", {"kp": kp, "kd": kd}), f"sweep_kp{kp}_kd{kd}", conds,
+                                    profile, track, laps, workers=workers, progress=False):
+            rows.append({"kp": kp, "kd": kd, **row})
+    return rows
+
+
+# --------------------------------------------------------------------------------------------
+# Recorded data sets
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RecordSpec:
+    """How one simulated data set is recorded."""
+
+    name: str
+    """Set name (folder under data/<profile>/)."""
+    controller: str
+    """Controller spec: "pd" (the authors' PD on the left lens) or "manual" (human-like)."""
+    frames: int
+    """Frames per camera to record (several runs if a run ends early)."""
+    direction: str
+    """"ccw" or "cw"."""
+    start: float
+    """Start of the first run, fraction of the arc length."""
+    seed: int
+    """Seed of the runs (each further run adds 1)."""
+
+
+def record_specs(profile: Profile | None = None) -> list[RecordSpec]:
+    """The data sets of notebook 01: PD train and test (separate runs), human laps both ways."""
+    p = profile or get_profile()
+    s = p.seed
+    return [RecordSpec("pd_train", "pd", p.pd_train_frames, "ccw", 0.0, s + 100),
+            RecordSpec("pd_test", "pd", p.pd_test_frames, "ccw", 0.5, s + 200),
+            RecordSpec("human_ccw", "manual", p.human_frames, "ccw", 0.25, s + 300),
+            RecordSpec("human_cw", "manual", p.human_frames, "cw", 0.75, s + 400)]
+
+
+def _code_version() -> str:
+    """A hash of the simulator and controller sources: recorded data is stale when they change."""
+    h = hashlib.sha1()
+    for folder in ("sim", "control"):
+        for path in sorted((config.ROOT / "lib" / folder).rglob("*")):
+            if path.suffix in (".py", ".json"):
+                h.update(path.read_bytes())
+    return h.hexdigest()[:12]
+
+
+def record_set(spec: RecordSpec, folder: Path, track: str = "paper",
+               speed: float = config.SPEED_LOW) -> list[Path]:
+    """Record ``spec`` into ``folder`` as one bag per run until ``spec.frames`` are recorded."""
+    from lib.sim.track import load_track
+    from lib.sim.world import run_closed_loop
+
+    trk = load_track(track)
+    latency = config.PD_LATENCY_MS if spec.controller == "pd" else 0.0
+    folder.mkdir(parents=True, exist_ok=True)
+    bags, total, run = [], 0, 0
+    while total < spec.frames:
+        if run >= 20:
+            raise RuntimeError(f"{spec.name}: only {total} of {spec.frames} frames after 20 runs")
+        seed = spec.seed + run
+        controller = build_controller(spec.controller, trk, seed, speed)
+        path = folder / f"run_{run:02d}"
+        remaining = spec.frames - total
+        result = run_closed_loop(controller, track=trk, speed=speed, laps=10_000,
+                                 start=(spec.start + 0.37 * run) % 1.0, direction=spec.direction,
+                                 lighting="constant", seed=seed, latency_ms=latency,
+                                 actuation_ms=config.ACTUATION_MS, record=path,
+                                 max_time_s=remaining * config.DT)
+        total += int(result.summary["frames"])
+        bags.append(path)
+        run += 1
+    return bags
+
+
+def ensure_datasets(profile: Profile | None = None, track: str = "paper",
+                    force: bool = False) -> dict[str, list[Path]]:
+    """The simulated data sets of the profile: {set name: [bag paths]}, recorded if missing or stale.
+
+    A manifest ``data/<profile>/manifest.json`` holds the specs and a hash of the simulator and
+    controller code; when either changes, the sets are recorded again.
+    """
+    from tqdm.auto import tqdm
+
+    profile = profile or get_profile()
+    root = DATA_DIR / profile.name
+    specs = record_specs(profile)
+    want = {"track": track, "code": _code_version(), "specs": [asdict(s) for s in specs]}
+    manifest = root / "manifest.json"
+    if not force and manifest.exists():
+        have = json.loads(manifest.read_text())
+        if have.get("spec") == want and all((root / p).exists() for ps in have["sets"].values()
+                                            for p in ps):
+            return {k: [root / p for p in v] for k, v in have["sets"].items()}
+    if root.exists():
+        shutil.rmtree(root)
+    sets = {}
+    for spec in tqdm(specs, desc="recording data sets"):
+        sets[spec.name] = record_set(spec, root / spec.name, track)
+    tmp = manifest.with_name(".manifest.json.tmp")
+    tmp.write_text(json.dumps({"spec": want, "sets": {k: [str(p.relative_to(root)) for p in v]
+                                                      for k, v in sets.items()}}, indent=1))
+    os.replace(tmp, manifest)
+    return sets
+
+
+def load_logs(paths: list[Path], cameras=("left", "right")) -> list:
+    """Read bags as DriveLogs with the given ZED lenses (one log per bag)."""
+    from lib.data import read_drive_log
+
+    topics = [{"left": config.TOPIC_LEFT, "right": config.TOPIC_RIGHT}[c] for c in cameras]
+    return [read_drive_log(p, image_topic=topics if len(topics) > 1 else topics[0]) for p in paths]
+
+
+def dataset_table(sets: dict[str, list]) -> list[dict]:
+    """One row per set of DriveLogs: runs, frames per camera, duration, label statistics."""
+    rows = []
+    for name, logs in sets.items():
+        steer = np.concatenate([lg.steering for lg in logs])
+        cams = np.concatenate([lg.camera for lg in logs])
+        n_left = int(np.sum(cams == "left"))
+        dur = sum((lg.stamps_ns.max() - lg.stamps_ns.min()) / 1e9 for lg in logs
+                  if len(lg.stamps_ns))
+        rows.append({"set": name, "runs": len(logs), "frames_left": n_left,
+                     "frames_right": int(np.sum(cams == "right")), "duration_s": round(dur, 1),
+                     "label_mean_rad": float(steer.mean()), "label_std_rad": float(steer.std()),
+                     "label_min_rad": float(steer.min()), "label_max_rad": float(steer.max())})
+    return rows

@@ -1,0 +1,123 @@
+"""Export a trained model to TorchScript (``torch.jit.trace``) and check it against eager mode.
+
+Tracing covers all three models, CNN-NODE included: torchdiffeq's fixed-step solver loop is
+unrolled into the graph (its time grid is a constant of the model's cfg). The traced module
+takes x (B, T, 3, H, W) of the example's T, H, W (any batch size) and skips the eager input
+check. ``torch.jit`` is deprecated in torch 2.13 (in favour of ``torch.export``) but still
+works; its deprecation and tracer warnings are silenced here (the tracer warns about shape
+checks and the solver's grid comparisons, which are constant by construction).
+
+ONNX: not available here, because the ``onnx`` package is not installed. torch's TorchScript
+ONNX exporter traces the model but needs ``onnx`` to serialise the graph ("Module onnx is not
+installed!"), and the default torch.export-based exporter needs ``onnxscript`` too.
+:func:`export_onnx` tries and raises a ConfigError saying so.
+"""
+from __future__ import annotations
+
+import json
+import os
+import warnings
+from contextlib import contextmanager
+from pathlib import Path
+
+import torch
+
+from lib.errors import CheckpointError, ConfigError
+
+META_FILE = "racecar.json"
+"""Name of the extra file in the TorchScript archive holding name, cfg, seq_len, input_hw, init."""
+
+
+@contextmanager
+def _quiet_eval(model: torch.nn.Module):
+    """``model`` in eval mode with no grad and tracer/deprecation warnings off; mode restored after."""
+    was_training = model.training
+    model.eval()
+    try:
+        with torch.no_grad(), warnings.catch_warnings():
+            warnings.simplefilter("ignore", torch.jit.TracerWarning)
+            warnings.simplefilter("ignore", DeprecationWarning)
+            yield model
+    finally:
+        model.train(was_training)
+
+
+def _tmp_for(path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path.with_name(f".{path.name}.{os.getpid()}.tmp")
+
+
+def export_torchscript(model: torch.nn.Module, example: torch.Tensor, path) -> Path:
+    """Trace ``model`` (eval mode) on ``example`` (B, T, 3, H, W) and save it atomically to ``path``.
+
+    The archive carries ``racecar.json`` (model name, cfg, seq_len, input_hw, init), read back
+    by :func:`load_torchscript`. Returns ``path``.
+    """
+    path = Path(path)
+    meta = {"name": getattr(model, "name", ""), "cfg": getattr(model, "cfg", {}),
+            "seq_len": getattr(model, "seq_len", int(example.shape[1])),
+            "input_hw": list(getattr(model, "input_hw", example.shape[-2:])),
+            "init": getattr(model, "init", "")}
+    tmp = _tmp_for(path)
+    try:
+        with _quiet_eval(model):
+            traced = torch.jit.trace(model, example, check_trace=False)
+            torch.jit.save(traced, str(tmp), _extra_files={META_FILE: json.dumps(meta)})
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def load_torchscript(path) -> tuple[torch.jit.ScriptModule, dict]:
+    """A TorchScript file written by :func:`export_torchscript`: ``(module in eval mode, meta dict)``."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such TorchScript file")
+    extra = {META_FILE: ""}
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
+    except Exception as exc:  # torch raises RuntimeError / ValueError for foreign or broken files
+        first = (str(exc).splitlines() or [type(exc).__name__])[0][:120]
+        raise CheckpointError(f"{path}: not a TorchScript archive ({first})") from None
+    try:
+        meta = json.loads(extra[META_FILE] or "{}")
+    except json.JSONDecodeError:
+        raise CheckpointError(f"{path}: its {META_FILE} is not valid JSON") from None
+    return module.eval(), meta
+
+
+def check_export(model: torch.nn.Module, exported, example: torch.Tensor, atol: float = 1e-5) -> float:
+    """Max |eager - exported| on ``example``; CheckpointError when it exceeds ``atol``.
+
+    ``exported`` is a ScriptModule or the path of one.
+    """
+    where = exported if isinstance(exported, (str, os.PathLike)) else "exported module"
+    if isinstance(exported, (str, os.PathLike)):
+        exported, _ = load_torchscript(exported)
+    with _quiet_eval(model):
+        diff = float((model(example) - exported(example)).abs().max())
+    if not diff <= atol:
+        raise CheckpointError(f"{where}: differs from the eager model by {diff:.3g} > {atol:g}")
+    return diff
+
+
+def export_onnx(model: torch.nn.Module, example: torch.Tensor, path) -> Path:
+    """ONNX export with torch's TorchScript exporter (atomic); ConfigError when ``onnx`` is missing."""
+    try:
+        import onnx  # noqa: F401  (torch.onnx needs it to write the file)
+    except ImportError:
+        raise ConfigError("ONNX not available here because the 'onnx' package is not installed "
+                          "(torch.onnx needs it to serialise the graph); use export_torchscript") from None
+    path = Path(path)
+    tmp = _tmp_for(path)
+    try:
+        with _quiet_eval(model):
+            torch.onnx.export(model, (example,), str(tmp), dynamo=False,
+                              input_names=["x"], output_names=["steering"])
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
