@@ -66,14 +66,10 @@ def build_controller(spec, track, seed: int, speed: float):
     return make_controller(spec, track=track, seed=seed, speed=speed)
 
 
-def run_condition(spec, cond: Condition, track: str = "paper", laps: int = 1,
-                  latency_ms: float = config.PD_LATENCY_MS,
-                  actuation_ms: float = config.ACTUATION_MS, seed: int = 0,
-                  keep_trace: bool = False) -> dict:
-    """Run ``spec`` in one condition; return a row of the condition and the run summary.
-
-    With ``keep_trace`` the row also holds ``trace`` (the 25 Hz arrays of the run).
-    """
+def run_one(spec, cond: Condition, track: str = "paper", laps: int = 1,
+            latency_ms: float = config.PD_LATENCY_MS, actuation_ms: float = config.ACTUATION_MS,
+            seed: int = 0, keep_frames: int = 0):
+    """One closed-loop run of ``spec`` in ``cond``; returns the simulator's RunResult."""
     import torch
 
     torch.set_num_threads(1)
@@ -82,16 +78,37 @@ def run_condition(spec, cond: Condition, track: str = "paper", laps: int = 1,
 
     trk = load_track(track)
     controller = build_controller(spec, trk, seed, cond.speed)
-    result = run_closed_loop(controller, track=trk, speed=cond.speed, laps=laps, start=cond.start,
-                             direction=cond.direction, lighting=cond.lighting, seed=seed,
-                             latency_ms=latency_ms, actuation_ms=actuation_ms)
+    return run_closed_loop(controller, track=trk, speed=cond.speed, laps=laps, start=cond.start,
+                           direction=cond.direction, lighting=cond.lighting, seed=seed,
+                           latency_ms=latency_ms, actuation_ms=actuation_ms,
+                           keep_frames=keep_frames)
+
+
+def run_condition(spec, cond: Condition, track: str = "paper", laps: int = 1,
+                  latency_ms: float = config.PD_LATENCY_MS,
+                  actuation_ms: float = config.ACTUATION_MS, seed: int = 0) -> dict:
+    """Run ``spec`` in one condition; return a row of the condition and the run summary."""
+    result = run_one(spec, cond, track, laps, latency_ms, actuation_ms, seed)
     row = asdict(cond)
     row["laps_asked"] = laps
     row.update({k: result.summary[k] for k in SUMMARY_KEYS if k in result.summary})
     row["off_track"] = int(row.get("off_track", 0))
-    if keep_trace:
-        row["trace"] = result.trace
+    row["ended"] = result.ended
     return row
+
+
+def camera_views(track: str = "paper", s_frac: float = 0.0, lighting: str = "constant",
+                 seed: int = 0) -> dict:
+    """The left and right ZED frames, (360, 640, 3) uint8, of a car sitting on the line at s_frac."""
+    from lib.sim.camera import Lighting, StereoCamera
+    from lib.sim.track import load_track
+
+    trk = load_track(track)
+    cam = StereoCamera(trk, seed=seed)
+    x, y, yaw = trk.pose(s_frac * trk.length)
+    light = Lighting.constant() if lighting == "constant" else Lighting.sample(
+        config.make_rng(seed, "lighting"))
+    return {lens: cam.render(x, y, yaw, lens=lens, lighting=light) for lens in ("left", "right")}
 
 
 def _run_star(args):
@@ -263,7 +280,7 @@ def record_set(spec: RecordSpec, folder: Path, track: str = "paper",
                                  start=(spec.start + 0.37 * run) % 1.0, direction=spec.direction,
                                  lighting="constant", seed=seed, latency_ms=latency,
                                  actuation_ms=config.ACTUATION_MS, record=path,
-                                 max_time_s=remaining * config.DT)
+                                 max_time_s=remaining * config.DT, record_compressed=True)
         total += int(result.summary["frames"])
         bags.append(path)
         run += 1

@@ -1,0 +1,218 @@
+"""The 25 Hz loop: laps on every track, starts, latency, off-track and resets, determinism, bags, plots."""
+from __future__ import annotations
+
+import math
+import time
+
+import matplotlib
+
+matplotlib.use("Agg")
+import numpy as np
+import pytest
+
+from lib import config
+from lib.errors import ConfigError
+from lib.sim import metrics
+from lib.sim.track import BUILTIN_TRACKS, load_track
+from lib.sim.world import DT_NS, EPOCH_NS, pure_pursuit, run_closed_loop
+
+
+@pytest.mark.parametrize("name", sorted(BUILTIN_TRACKS))
+def test_pure_pursuit_completes_laps_everywhere(name):
+    track = load_track(name)
+    for direction in ("ccw", "cw"):
+        for speed in config.SPEEDS:
+            r = run_closed_loop(pure_pursuit(track), track, speed=speed, laps=3, start=0.25,
+                                direction=direction)
+            s = r.summary
+            assert r.ended == "laps", (direction, speed, s)
+            assert s["laps_completed"] == 3 and s["off_track"] == 0
+            assert s["max_abs_cte_m"] < track.lane_width / 4
+            nominal = track.length / speed
+            assert all(0.9 * nominal < t < 1.1 * nominal for t in s["lap_times_s"])
+            assert s["autonomy_pct"] == 100.0
+            assert r.trace["v"][-1] == pytest.approx(speed, rel=0.05)
+
+
+def test_start_pose_and_direction():
+    track = load_track("paper")
+    for direction in ("ccw", "cw"):
+        r = run_closed_loop(pure_pursuit(track), track, start=0.25, direction=direction,
+                            lateral=0.2, heading=0.1, max_time_s=2.0)
+        tr = r.trace
+        assert tr["s"][0] == pytest.approx(0.25 * track.length, abs=0.02)
+        assert tr["cte"][0] == pytest.approx(0.2, abs=1e-3)
+        assert tr["heading_error"][0] == pytest.approx(0.1, abs=1e-3)
+        assert tr["progress"][-1] > 0.9 * config.SPEED_LOW * 2.0       # moving forwards
+        assert abs(tr["cte"][-1]) < 0.15                                # pulled back to the line
+        ds = np.diff(np.unwrap(tr["s"] / track.length * 2 * np.pi))
+        sign = np.sign(ds.mean())
+        ccw_along_s = track.orientation > 0
+        assert sign == (1 if (direction == "ccw") == ccw_along_s else -1)
+
+
+def step_controller(obs):
+    """Open loop: 0 until t = 0.4 s, then 0.2 rad (renders nothing)."""
+    return 0.2 if obs.t >= 0.4 - 1e-9 else 0.0
+
+
+step_controller.cameras = ()
+
+
+def test_latency_delays_the_response_by_whole_steps():
+    base = run_closed_loop(step_controller, "oval", max_time_s=1.6)
+    late = run_closed_loop(step_controller, "oval", max_time_s=1.6, latency_ms=40, actuation_ms=40)
+    same = run_closed_loop(step_controller, "oval", max_time_s=1.6, latency_ms=80)
+    a, b = base.trace["steer"], late.trace["steer"]
+    first = int(np.argmax(a > 0))
+    assert first == 11                      # set at t = 0.40 s, visible at the next frame (0.44 s)
+    assert int(np.argmax(b > 0)) == first + 2
+    np.testing.assert_array_equal(b[2:], a[:-2])          # exactly 80 ms = 2 steps later
+    np.testing.assert_array_equal(same.trace["steer"], b)  # latency and actuation add up
+    half = run_closed_loop(step_controller, "oval", max_time_s=1.6, latency_ms=20)
+    c = half.trace["steer"]                 # 20 ms = 4 physics steps: half a frame behind
+    assert int(np.argmax(c > 0)) == first and 0 < c[first] < a[first]
+
+
+def test_measured_latency():
+    def slow(obs):
+        time.sleep(0.05)
+        return step_controller(obs)
+
+    slow.cameras = ()
+    r = run_closed_loop(slow, "oval", max_time_s=0.6, measured_latency=True)
+    lat = r.trace["latency_s"]
+    assert np.all(lat >= 0.05) and np.all(lat < 0.5)   # > 1 frame: one step later
+    base = run_closed_loop(step_controller, "oval", max_time_s=0.6)
+    assert int(np.argmax(r.trace["steer"] > 0)) > int(np.argmax(base.trace["steer"] > 0))
+
+
+def test_off_track_ends_the_run_or_resets():
+    hard_left = lambda obs: config.STEER_LIMIT          # noqa: E731 - leaves the lane quickly
+    hard_left.cameras = ()
+    r = run_closed_loop(hard_left, "oval", start=0.0)
+    assert r.ended == "off_track" and r.summary["off_track"] == 1
+    assert abs(r.trace["cte"][-1]) > load_track("oval").lane_width / 2
+    assert np.all(np.abs(r.trace["cte"][:-1]) <= load_track("oval").lane_width / 2)
+    r = run_closed_loop(hard_left, "oval", start=0.0, resets=True, max_time_s=30.0)
+    s = r.summary
+    assert r.ended == "max_time" and s["off_track"] >= 3
+    assert s["sim_time_s"] == pytest.approx(30.0)
+    assert s["autonomy_pct"] == pytest.approx(max(0.0, (1 - s["off_track"] * 6.0 / 30.0) * 100))
+    assert len(r.events) == s["off_track"]
+
+
+def test_obstacle_collision_is_counted():
+    track = load_track("oval")
+    x, y = track.point(0.25 * track.length + 1.5)
+    r = run_closed_loop(pure_pursuit(track), track, start=0.25, obstacles=[(x, y, 0.1)])
+    assert r.ended == "collision" and r.summary["collisions"] == 1
+
+
+def test_max_time_default_and_bad_arguments():
+    track = load_track("oval")
+    frozen = pure_pursuit(track)
+    r = run_closed_loop(frozen, track, laps=1, speed=1.2)
+    assert r.params["max_time_s"] == pytest.approx(1.6 * track.length / 1.2 + 5.0)
+    for kwargs in (dict(speed=0), dict(laps=0), dict(start=1.0), dict(direction="up"),
+                   dict(lighting="dark"), dict(latency_ms=-1), dict(lateral=0.6)):
+        with pytest.raises(ConfigError):
+            run_closed_loop(frozen, track, **kwargs)
+
+
+def test_metrics():
+    t = np.arange(0, 10.0, 1.0)
+    p = np.array([0, 1, 2, 3, 4, 5, 6, 7, 8, 9.0]) * 1.0
+    assert metrics.lap_times(t, p, 2.5) == pytest.approx([2.5, 2.5, 2.5])
+    sm = metrics.steering_smoothness(np.array([0.0, 0.1, 0.1, 0.0, 1.0]), dt=0.04)
+    assert sm["mean_abs_dsteer"] == pytest.approx((0.1 + 0 + 0.1 + 0.34) / 4)
+    d2 = np.array([-0.1, -0.1, 0.44])
+    assert sm["steer_jerk"] == pytest.approx(math.sqrt((d2 ** 2).mean()) / 0.04 ** 2)
+    assert metrics.autonomy_pct(2, 120.0) == pytest.approx(90.0)
+    c = metrics.cte_stats(np.array([0.1, -0.2, 0.2]))
+    assert c["mean_abs_cte_m"] == pytest.approx(0.5 / 3)
+    assert c["rms_cte_m"] == pytest.approx(math.sqrt(0.09 / 3))
+    assert c["max_abs_cte_m"] == pytest.approx(0.2)
+
+
+# ---- with the camera -------------------------------------------------------------------------
+@pytest.fixture
+def camera():
+    """lib.sim.camera (written by another part of the project), or skip."""
+    return pytest.importorskip("lib.sim.camera")
+
+
+def frame_controller(track):
+    """Pure pursuit plus a small term from the left frame's brightness (lighting matters)."""
+    pp = pure_pursuit(track)
+
+    def control(obs):
+        return pp(obs) + 0.05 * (float(obs.left[200:, ::8].mean()) / 255.0 - 0.5)
+
+    control.cameras = ("left",)
+    return control
+
+
+def test_same_seed_same_run_bit_for_bit(camera):
+    track = load_track("oval")
+    runs = [run_closed_loop(frame_controller(track), track, lighting="varied", seed=seed,
+                            max_time_s=1.0, keep_frames=5) for seed in (3, 3, 4)]
+    for key in runs[0].trace:
+        np.testing.assert_array_equal(runs[0].trace[key], runs[1].trace[key])
+    np.testing.assert_array_equal(runs[0].frames, runs[1].frames)
+    assert not np.array_equal(runs[0].frames, runs[2].frames)          # other lighting
+    assert not np.array_equal(runs[0].trace["steer_cmd"], runs[2].trace["steer_cmd"])
+    assert runs[0].frames.shape == (len(runs[0].trace["t"][::5]), 90, 160, 3)
+
+
+class Recorder:
+    """Pure pursuit that keeps every frame it is given (both lenses)."""
+
+    cameras = ("left", "right")
+
+    def __init__(self, track):
+        self.pp, self.left, self.right = pure_pursuit(track), [], []
+
+    def __call__(self, obs):
+        self.left.append(obs.left.copy())
+        self.right.append(obs.right.copy())
+        return self.pp(obs)
+
+
+@pytest.mark.parametrize("fmt,latency", [("sqlite3", 0.0), ("mcap", 40.0), ("ros1", 80.0)])
+def test_bag_round_trip(tmp_path, fmt, latency, camera):
+    data = pytest.importorskip("lib.data")
+    track = load_track("oval")
+    rec = Recorder(track)
+    path = tmp_path / ("run.bag" if fmt == "ros1" else "run")
+    r = run_closed_loop(rec, track, max_time_s=0.4, record=path, record_fmt=fmt,
+                        latency_ms=latency, lighting="varied")
+    log = data.read_drive_log(path, image_topic=[config.TOPIC_LEFT, config.TOPIC_RIGHT])
+    n = len(r.trace["t"])
+    cmd = r.trace["steer_cmd"]
+    shift = int(round(latency / 1000 / config.DT))       # the command published `latency` later
+    for lens, frames in (("left", rec.left), ("right", rec.right)):
+        sel = log.camera == lens
+        k = (log.stamps_ns[sel] - EPOCH_NS) // DT_NS          # the frame's control step
+        np.testing.assert_array_equal(k, np.arange(shift, n))  # frames before a command: unpaired
+        np.testing.assert_array_equal(log.images[sel], np.stack(frames)[k])
+        np.testing.assert_allclose(log.steering[sel], cmd[k - shift], rtol=0, atol=1e-6)
+    assert log.n_unpaired == 2 * shift
+
+
+def test_plots_and_animation(tmp_path, camera):
+    from lib.sim import plots
+
+    track = load_track("oval")
+    r = run_closed_loop(frame_controller(track), track, max_time_s=2.0, keep_frames=5)
+    fig = plots.plot_map(r)
+    assert fig.axes[0].get_xlabel() == "x (m)"
+    fig2 = plots.plot_steering(r)
+    assert len(fig2.axes[0].lines) == 2
+    anim = plots.animate_run(r, max_frames=8, dpi=30)
+    html = plots.animation_html(anim)
+    assert "<img" in html or "img" in html
+    gif = plots.save_gif(anim, tmp_path / "run.gif", fps=5)
+    assert gif.read_bytes()[:3] == b"GIF"
+    import matplotlib.pyplot as plt
+    plt.close("all")
