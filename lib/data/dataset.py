@@ -1,0 +1,335 @@
+"""Training data from drive logs: frames at model resolution, sequences, augmentation, splits.
+
+Frames are stored once (``FrameSet.frames``, already resized to the model input); a sample is
+a row of ``FrameSet.index`` (T frame indices, oldest first) plus a brightness shift
+(``FrameSet.shift``, grey levels, 0 for the original). The paper's x3 augmentation adds, for
+every sample, a brighter (+BRIGHTNESS_DELTA) and a darker (-BRIGHTNESS_DELTA) copy that shares
+its frames. The one preprocessing chain, offline and live: :func:`to_real_format` (640x360 ->
+rows 180:360 -> 224x224, as the authors made their real frames) -> :func:`resize_frame` ->
+:func:`normalize` (z-score with statistics of the training split).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from lib import config
+from lib.data.bags import DriveLog, parallel_map
+from lib.errors import DataError
+
+CAMERAS = ("both", "left", "right")
+"""Camera choices; "both" keeps every camera of a log."""
+MIN_STD = 1.0
+"""Floor of the z-score standard deviation, grey levels (a flat channel maps to 0)."""
+
+
+# --------------------------------------------------------------------------------------------
+# The preprocessing chain
+# --------------------------------------------------------------------------------------------
+def _check_image(img, what: str) -> np.ndarray:
+    img = np.asarray(img)
+    if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3:
+        raise DataError(f"{what}: image of {img.dtype} {img.shape}: expected (H, W, 3) uint8 BGR")
+    return img
+
+
+def to_real_format(img: np.ndarray) -> np.ndarray:
+    """A 640x360 ZED frame -> rows 180:360 -> (224, 224, 3) uint8 (INTER_AREA); 224x224 passes."""
+    img = _check_image(img, "to_real_format")
+    side = config.REAL_SIZE
+    if img.shape[:2] == (side, side):
+        return img
+    if img.shape[:2] == (config.FRAME_H, config.FRAME_W):
+        r0, r1 = config.REAL_CROP_ROWS
+        return cv2.resize(img[r0:r1], (side, side), interpolation=cv2.INTER_AREA)
+    raise DataError(f"to_real_format: frame of {img.shape[1]}x{img.shape[0]} pixels: expected a "
+                    f"{config.FRAME_W}x{config.FRAME_H} ZED frame or a {side}x{side} real frame")
+
+
+def resize_frame(img_224: np.ndarray, size_hw) -> np.ndarray:
+    """(224, 224, 3) uint8 -> (h, w, 3) uint8, cv2.INTER_AREA (the one resize); same size passes."""
+    img = _check_image(img_224, "resize_frame")
+    h, w = int(size_hw[0]), int(size_hw[1])
+    if h <= 0 or w <= 0:
+        raise DataError(f"resize_frame: size {size_hw!r}: expected (height, width) > 0")
+    if img.shape[:2] == (h, w):
+        return img
+    return cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+
+
+def normalize(frames: np.ndarray, mean: np.ndarray, std: np.ndarray) -> np.ndarray:
+    """(..., h, w, 3) uint8 -> (..., 3, h, w) float32 z-scored per channel (the one z-score)."""
+    frames = np.asarray(frames)
+    if frames.shape[-1:] != (3,):
+        raise DataError(f"normalize: frames of shape {frames.shape}: expected (..., h, w, 3)")
+    mean = np.asarray(mean, np.float32).reshape(3)
+    inv = (1.0 / np.asarray(std, np.float32)).reshape(3)
+    x = (frames.astype(np.float32) - mean) * inv
+    return np.ascontiguousarray(np.moveaxis(x, -1, -3))
+
+
+def brightness(frames: np.ndarray, delta: int) -> np.ndarray:
+    """uint8 frames shifted by ``delta`` grey levels, saturated to [0, 255] (the augmentation)."""
+    if delta == 0:
+        return frames
+    lut = np.clip(np.arange(256) + int(delta), 0, 255).astype(np.uint8)
+    return lut[frames]
+
+
+def saturate_steering(steering: np.ndarray) -> np.ndarray:
+    """Steering labels clipped to +-STEER_LIMIT rad, float32."""
+    return np.clip(np.asarray(steering, np.float32), -config.STEER_LIMIT, config.STEER_LIMIT)
+
+
+# --------------------------------------------------------------------------------------------
+# FrameSet
+# --------------------------------------------------------------------------------------------
+@dataclass
+class FrameSet:
+    """Frames stored once at model resolution; samples index into them."""
+
+    frames: np.ndarray
+    """(N, h, w, 3) uint8 BGR, already resized to the model input."""
+    labels: np.ndarray
+    """(N,) float32 rad, saturated to +-STEER_LIMIT when asked."""
+    index: np.ndarray
+    """(M, T) int64: sample m uses frames index[m] (oldest first), label labels[index[m, -1]]."""
+    camera: np.ndarray
+    """(N,) str."""
+    run: np.ndarray
+    """(N,) str."""
+    description: str
+    """Short text: which logs, cameras, augmentation."""
+    shift: np.ndarray | None = None
+    """(M,) int16 brightness shift of each sample, grey levels (0 = original frames)."""
+    stamps_ns: np.ndarray | None = None
+    """(N,) int64 stamps of the frames."""
+    sources: tuple = ()
+    """Sources (bags / folders) of the logs, as resolved path strings."""
+
+    def __post_init__(self) -> None:
+        if self.shift is None:
+            self.shift = np.zeros(len(self.index), np.int16)
+
+    def __len__(self) -> int:
+        return int(self.index.shape[0])
+
+    @property
+    def seq_len(self) -> int:
+        """Frames per sample, T."""
+        return int(self.index.shape[1])
+
+    @property
+    def targets(self) -> np.ndarray:
+        """(M,) float32 label of every sample (that of its last frame)."""
+        return self.labels[self.index[:, -1]]
+
+    def sample(self, m: int) -> np.ndarray:
+        """(T, h, w, 3) uint8 frames of sample ``m``, brightness shift applied."""
+        return brightness(self.frames[self.index[m]], int(self.shift[m]))
+
+    def subset(self, rows: np.ndarray, description: str | None = None) -> "FrameSet":
+        """The samples ``rows`` (frames shared, not copied)."""
+        rows = np.asarray(rows, np.int64)
+        return replace(self, index=self.index[rows], shift=self.shift[rows],
+                       description=description or self.description)
+
+
+def sequence_index(stamps_ns: np.ndarray, group: np.ndarray, seq_len: int,
+                   max_gap_s: float) -> np.ndarray:
+    """(M, T) windows of T consecutive frames of one group with no gap > max_gap_s between them.
+
+    stamps_ns (N,) int64 and group (N,) int: frames in time order within each group's block.
+    """
+    n = len(stamps_ns)
+    if seq_len == 1:
+        return np.arange(n, dtype=np.int64)[:, None]
+    step = np.diff(stamps_ns)
+    breaks = np.concatenate([[True], (group[1:] != group[:-1]) | (step > max_gap_s * 1e9)
+                             | (step < 0)])
+    segment = np.cumsum(breaks)
+    last = np.arange(seq_len - 1, n)
+    ok = segment[last] == segment[last - (seq_len - 1)]
+    return last[ok][:, None] + np.arange(-(seq_len - 1), 1)[None, :]
+
+
+def build_frameset(logs, size_hw, seq_len: int = 1, camera: str = "both", saturate: bool = True,
+                   augment: bool = False, max_gap: float = config.SEQ_MAX_GAP, *,
+                   threads: int | None = None, progress: bool = False) -> FrameSet:
+    """A FrameSet from DriveLogs: frames resized to ``size_hw``, samples of ``seq_len`` frames.
+
+    Sequences are consecutive frames of one camera of one log; a gap longer than ``max_gap``
+    nominal frame periods (config.DT) breaks them. ``augment`` adds the x3 brightness samples.
+    """
+    logs = [logs] if isinstance(logs, DriveLog) else list(logs)
+    if not logs:
+        raise DataError("build_frameset: no drive logs given")
+    if camera not in CAMERAS:
+        raise DataError(f"build_frameset: camera {camera!r}: choose one of {', '.join(CAMERAS)}")
+    if not (isinstance(seq_len, (int, np.integer)) and seq_len >= 1):
+        raise DataError(f"build_frameset: seq_len {seq_len!r}: expected an integer >= 1")
+    size_hw = (int(size_hw[0]), int(size_hw[1]))
+    parts, groups = [], []
+    for g, log in enumerate(logs):
+        if not isinstance(log, DriveLog):
+            raise DataError(f"build_frameset: {type(log).__name__} is not a DriveLog")
+        keep = np.ones(len(log), bool) if camera == "both" else log.camera == camera
+        if not keep.any():
+            raise DataError(f"{log.source}: no frames of camera {camera!r} "
+                            f"(it has {', '.join(sorted(set(log.camera))) or 'none'})")
+        idx = np.flatnonzero(keep)
+        idx = idx[np.lexsort((log.stamps_ns[idx], log.camera[idx]))]
+        parts.append((log, idx))
+        cams = log.camera[idx]
+        groups.append(g * 1000 + np.unique(cams, return_inverse=True)[1])
+    n = sum(len(idx) for _, idx in parts)
+    frames = np.empty((n, *size_hw, 3), np.uint8)
+    starts = np.cumsum([0] + [len(idx) for _, idx in parts])
+    jobs = [(log, i, j) for (log, idx), start in zip(parts, starts)
+            for j, i in enumerate(idx, start)]
+
+    def convert(job) -> None:
+        log, i, j = job
+        try:
+            frames[j] = resize_frame(to_real_format(log.images[i]), size_hw)
+        except DataError as exc:
+            raise DataError(f"{log.source}: frame {i}: {exc}") from None
+
+    parallel_map(convert, jobs, threads, desc="frames", progress=progress)
+    cat = (lambda key: np.concatenate([getattr(log, key)[idx] for log, idx in parts]))
+    stamps, labels = cat("stamps_ns").astype(np.int64), cat("steering").astype(np.float32)
+    if not np.all(np.isfinite(labels)):
+        raise DataError(f"build_frameset: {np.sum(~np.isfinite(labels))} labels are not finite")
+    if saturate:
+        labels = saturate_steering(labels)
+    cams = cat("camera").astype(str)
+    run = np.concatenate([np.full(len(idx), log.run or Path(log.source).name)
+                          for log, idx in parts])
+    index = sequence_index(stamps, np.concatenate(groups), int(seq_len), max_gap * config.DT)
+    if len(index) == 0:
+        raise DataError(f"build_frameset: no sequence of {seq_len} consecutive frames without a "
+                        f"gap > {max_gap} frame periods in {len(logs)} log(s)")
+    d = config.BRIGHTNESS_DELTA
+    shift = np.zeros(len(index), np.int16)
+    if augment:
+        shift = np.repeat(np.array([0, d, -d], np.int16), len(index))
+        index = np.tile(index, (3, 1))
+    names = sorted({str(r) for r in run})
+    label_text = f"saturated to +-{config.STEER_LIMIT} rad" if saturate else "raw"
+    desc = (f"{len(logs)} log(s) ({', '.join(names[:4])}{', ...' if len(names) > 4 else ''}); "
+            f"camera {camera}; {n} frames {size_hw[1]}x{size_hw[0]}; {len(index)} samples of "
+            f"{seq_len} frame(s); labels {label_text}"
+            f"{f'; brightness x3 (0, +{d}, -{d})' if augment else ''}")
+    sources = tuple(dict.fromkeys(str(Path(log.source).resolve()) for log in logs))
+    return FrameSet(frames, labels, index, cams, run, desc, shift, stamps, sources)
+
+
+def split_train_val(frameset: FrameSet, val_frac: float = 0.15, seed: int = 0
+                    ) -> tuple[FrameSet, FrameSet]:
+    """Seeded random split of the samples into (train, val).
+
+    Samples that end on the same frame (the brightness copies of one sample) go to the same
+    side, so no augmented twin of a validation sample is trained on.
+    """
+    if not 0.0 <= val_frac < 1.0:
+        raise DataError(f"split_train_val: val_frac {val_frac}: expected 0 <= val_frac < 1")
+    ends, group = np.unique(frameset.index[:, -1], return_inverse=True)
+    n_val = int(round(val_frac * len(ends)))
+    if val_frac > 0 and len(ends) >= 2:
+        n_val = min(max(n_val, 1), len(ends) - 1)
+    if len(ends) - n_val < 1:
+        raise DataError(f"split_train_val: {len(ends)} sample(s) cannot be split")
+    perm = config.make_rng(seed, "split_train_val").permutation(len(ends))
+    is_val = np.zeros(len(ends), bool)
+    is_val[perm[:n_val]] = True
+    val = is_val[group]
+    return (frameset.subset(np.flatnonzero(~val), f"train: {frameset.description}"),
+            frameset.subset(np.flatnonzero(val), f"val: {frameset.description}"))
+
+
+def zscore_stats(frameset: FrameSet) -> tuple[np.ndarray, np.ndarray]:
+    """(mean (3,), std (3,)) float32 per BGR channel, grey levels, over the samples' inputs.
+
+    Every (frame, brightness shift) pair that some sample uses counts once; std is floored at
+    MIN_STD. Call it on the training split only.
+    """
+    if len(frameset) == 0:
+        raise DataError("zscore_stats: empty frame set")
+    hist = np.zeros((3, 256), np.float64)
+    values = np.arange(256, dtype=np.float64)
+    for s in np.unique(frameset.shift):
+        used = np.unique(frameset.index[frameset.shift == s])
+        h = np.zeros((3, 256), np.float64)
+        for start in range(0, len(used), 256):
+            chunk = frameset.frames[used[start:start + 256]]
+            flat = chunk.reshape(-1, chunk.shape[-2], 3)
+            for c in range(3):
+                h[c] += cv2.calcHist([flat], [c], None, [256], [0, 256]).ravel()
+        shifted = np.clip(values + int(s), 0, 255).astype(np.int64)
+        for c in range(3):
+            hist[c] += np.bincount(shifted, weights=h[c], minlength=256)
+    total = hist.sum(axis=1)
+    mean = (hist * values).sum(axis=1) / total
+    var = (hist * (values - mean[:, None]) ** 2).sum(axis=1) / total
+    return mean.astype(np.float32), np.maximum(np.sqrt(var), MIN_STD).astype(np.float32)
+
+
+def check_separate(test, train) -> None:
+    """DataError if a test log's source is one of the training sources.
+
+    ``test`` and ``train``: DriveLogs, FrameSets, paths, or lists of them.
+    """
+    def sources(items) -> dict:
+        items = [items] if isinstance(items, (DriveLog, FrameSet, str, Path)) else list(items)
+        out = {}
+        for item in items:
+            if isinstance(item, FrameSet):
+                out.update({s: s for s in item.sources})
+            else:
+                src = item.source if isinstance(item, DriveLog) else item
+                out[str(Path(src).resolve())] = str(src)
+        return out
+
+    train_sources = sources(train)
+    if not train_sources:
+        raise DataError("check_separate: no training sources to compare with")
+    for resolved, shown in sources(test).items():
+        if resolved in train_sources:
+            raise DataError(f"{shown}: the test log is also a training source; a test set must "
+                            "come from a separate recording")
+
+
+# --------------------------------------------------------------------------------------------
+# torch
+# --------------------------------------------------------------------------------------------
+try:
+    from torch.utils.data import Dataset as _TorchDataset
+except ImportError:  # pragma: no cover - torch is part of the environment
+    _TorchDataset = object
+
+
+class TorchFrames(_TorchDataset):
+    """A FrameSet as a torch Dataset: item m -> (x (T, 3, h, w) float32 z-scored, y float32 rad)."""
+
+    def __init__(self, frameset: FrameSet, mean: np.ndarray, std: np.ndarray):
+        self.frameset = frameset
+        self.mean = np.asarray(mean, np.float32)
+        self.std = np.asarray(std, np.float32)
+        self.targets = frameset.targets
+
+    def __len__(self) -> int:
+        return len(self.frameset)
+
+    def __getitem__(self, m: int):
+        import torch
+
+        x = normalize(self.frameset.sample(int(m)), self.mean, self.std)
+        return torch.from_numpy(x), torch.tensor(self.targets[int(m)], dtype=torch.float32)
+
+
+__all__ = ["FrameSet", "TorchFrames", "brightness", "build_frameset", "check_separate",
+           "normalize", "resize_frame", "saturate_steering", "sequence_index", "split_train_val",
+           "to_real_format", "zscore_stats"]
