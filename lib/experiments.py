@@ -135,7 +135,7 @@ def closed_loop_grid(spec, label: str, conds: list[Condition] | None = None,
     Results are cached in ``runs/closed_loop/<label>-<profile>.json`` under a key of everything
     that decides them, so a second call (or another notebook) reads them back.
     """
-    from tqdm.auto import tqdm
+    from tqdm import tqdm
 
     profile = profile or get_profile()
     conds = conds if conds is not None else conditions(profile)
@@ -294,7 +294,7 @@ def ensure_datasets(profile: Profile | None = None, track: str = "paper",
     A manifest ``data/<profile>/manifest.json`` holds the specs and a hash of the simulator and
     controller code; when either changes, the sets are recorded again.
     """
-    from tqdm.auto import tqdm
+    from tqdm import tqdm
 
     profile = profile or get_profile()
     root = DATA_DIR / profile.name

@@ -39,6 +39,7 @@ def run_one(path: Path, timeout_s: int = 3600) -> float:
     tmp = path.with_name(f".{path.name}.tmp")
     nbformat.write(nb, tmp)
     os.replace(tmp, path)
+    path.with_suffix(".failed.ipynb").unlink(missing_ok=True)
     return time.perf_counter() - start
 
 
