@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from tqdm import tqdm
+from lib.progress import tqdm
 
 from lib import config
 

@@ -172,6 +172,8 @@ class Profile:
     """Values of Kp and Kd in the gain sweep (the paper searched 0.01-10)."""
     sweep_laps: int = 3
     """Laps asked of each gain-sweep run."""
+    model_lightings: tuple = ("constant", "varied")
+    """Lighting conditions of the learned controllers' closed-loop grids (inference is costly)."""
     # --- training ---
     lr: float = 1e-3
     """Adam learning rate."""
@@ -199,12 +201,13 @@ PROFILES = {
     "smoke": Profile(
         name="smoke", pd_train_frames=120, pd_test_frames=60, human_frames=60,
         laps=1, starts=(0.0,), lightings=("constant",), sweep_gains=(0.03, 0.1), sweep_laps=1,
+        model_lightings=("constant",),
         cnn_epochs=1, cnn_batch=32, cnn_input=64, seq_epochs=1, seq_batch=64,
         stacked_input=(33, 100), real_max_frames=60),
     "default": Profile(
         name="default", pd_train_frames=1200, pd_test_frames=600, human_frames=600,
         laps=10, starts=(0.0, 0.5), lightings=("constant", "varied"),
-        sweep_gains=(0.03, 0.1, 0.3, 1.0), sweep_laps=2,
+        sweep_gains=(0.03, 0.1, 0.3, 1.0), sweep_laps=2, model_lightings=("constant",),
         cnn_epochs=6, cnn_batch=64, cnn_input=96, seq_epochs=25, seq_batch=128,
         stacked_input=(33, 100), real_max_frames=0),
     "paper": Profile(name="paper"),

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
+from lib.progress import tqdm
 
 from lib import config
 from lib.checkpoint import load_checkpoint
@@ -63,7 +63,8 @@ def predict_loader(model, loader, progress: bool = False, desc: str = "predict")
     model.eval()
     preds, labels = [], []
     try:
-        for x, y in tqdm(loader, desc=desc, leave=False, disable=not progress or len(loader) < 2):
+        for x, y in tqdm(loader, desc=desc, leave=False, nested=True,
+                     disable=not progress or len(loader) < 2):
             preds.append(model(x).reshape(-1).float().numpy())
             labels.append(np.asarray(y, dtype=np.float32).reshape(-1))
     finally:

@@ -135,7 +135,7 @@ def closed_loop_grid(spec, label: str, conds: list[Condition] | None = None,
     Results are cached in ``runs/closed_loop/<label>-<profile>.json`` under a key of everything
     that decides them, so a second call (or another notebook) reads them back.
     """
-    from tqdm import tqdm
+    from lib.progress import tqdm
 
     profile = profile or get_profile()
     conds = conds if conds is not None else conditions(profile)
@@ -294,7 +294,7 @@ def ensure_datasets(profile: Profile | None = None, track: str = "paper",
     A manifest ``data/<profile>/manifest.json`` holds the specs and a hash of the simulator and
     controller code; when either changes, the sets are recorded again.
     """
-    from tqdm import tqdm
+    from lib.progress import tqdm
 
     profile = profile or get_profile()
     root = DATA_DIR / profile.name
@@ -340,3 +340,39 @@ def dataset_table(sets: dict[str, list]) -> list[dict]:
                      "label_mean_rad": float(steer.mean()), "label_std_rad": float(steer.std()),
                      "label_min_rad": float(steer.min()), "label_max_rad": float(steer.max())})
     return rows
+
+
+def policy_latency_ms(checkpoint, n: int = 60, track: str = "paper", threads: int = 1) -> dict:
+    """Inference time per frame of a checkpoint's policy on rendered frames, 1 torch thread.
+
+    Returns mean, median and p95 in ms over ``n`` calls (after 5 warm-up calls), buffering and
+    preprocessing included: what the controller costs inside the 40 ms frame period.
+    """
+    import torch
+
+    from lib.evaluate import ModelPolicy
+    from lib.sim.world import CarState, Observation
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        policy = ModelPolicy.from_checkpoint(checkpoint)
+        views = [camera_views(track, s_frac=f) for f in np.linspace(0, 1, 8, endpoint=False)]
+        state = CarState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1)
+        for i in range(n + 5):
+            v = views[i % len(views)]
+            policy(Observation(i * config.DT, v["left"], v["right"], state))
+        ms = np.asarray(policy.timings_ms[5:])
+    finally:
+        torch.set_num_threads(before)
+    return {"mean_ms": float(ms.mean()), "median_ms": float(np.median(ms)),
+            "p95_ms": float(np.percentile(ms, 95)), "budget_ms": 1000 * config.DT,
+            "threads": threads}
+
+
+def first_failure(rows: list[dict]) -> Condition | None:
+    """The condition of the first grid row that did not complete its laps, or None."""
+    for r in rows:
+        if r["laps_completed"] < r["laps_asked"]:
+            return Condition(r["speed"], r["direction"], r["start"], r["lighting"])
+    return None

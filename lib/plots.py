@@ -120,3 +120,15 @@ def error_signals(e: np.ndarray, labels: np.ndarray, dt: float = config.DT, n: i
     ax2.grid(alpha=0.3)
     fig.tight_layout()
     return fig
+
+
+def augmentation_examples(frame: np.ndarray, size_hw, delta: int = config.BRIGHTNESS_DELTA):
+    """A 640x360 frame, its 224x224 crop, the model input, and the brighter and darker copies."""
+    from lib.data.dataset import brightness, resize_frame, to_real_format
+
+    crop = to_real_format(frame)
+    small = resize_frame(crop, size_hw)
+    images = [frame, crop, small, brightness(small, delta), brightness(small, -delta)]
+    titles = ["640x360 frame", "rows 180:360 → 224x224", f"model input {size_hw[0]}x{size_hw[1]}",
+              f"brighter (+{delta})", f"darker (−{delta})"]
+    return image_grid(images, titles, ncols=5, size=3.0)

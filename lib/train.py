@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch.utils.data import DataLoader
-from tqdm import tqdm
+from lib.progress import tqdm
 
 from lib import config
 from lib.checkpoint import CROP_TEXT, atomic_torch_save, plain, read_checkpoint, save_checkpoint
@@ -129,7 +129,8 @@ def _train_epoch(model, loader, optimizer, progress: bool, desc: str) -> float:
     """One pass of Adam over ``loader``; the sample-weighted mean training MSE, rad^2."""
     model.train()
     total, count = 0.0, 0
-    for x, y in tqdm(loader, desc=desc, leave=False, disable=not progress or len(loader) < 2):
+    for x, y in tqdm(loader, desc=desc, leave=False, nested=True,
+                     disable=not progress or len(loader) < 2):
         optimizer.zero_grad(set_to_none=True)
         pred = model(x).reshape(-1)
         loss = torch.nn.functional.mse_loss(pred, y.reshape(-1).to(pred.dtype))

@@ -25,7 +25,7 @@ from typing import Callable, Iterable, Sequence
 
 import cv2
 import numpy as np
-from tqdm import tqdm
+from lib.progress import tqdm
 
 from lib import config
 from lib.errors import BagError

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from tqdm import tqdm
+from lib.progress import tqdm
 
 from lib import config
 from lib.errors import ConfigError

@@ -1,0 +1,116 @@
+"""The real-data protocol shared by notebooks 02-04, so that Table I compares like with like.
+
+Train on both folders of ``cnn-lstm/data/train`` (PD and human driving, both lenses), test on
+``cnn-lstm/data/test`` (both lenses; left-only and right-only reported too), labels saturated to
+±0.34 rad, and a cross-day check on ``cnn/data/resized_data_10_31_14_12`` (left lens, recorded
+months earlier). Every number comes from a checkpoint evaluated here; the test metrics are
+cached next to the checkpoint under its content hash, so a later notebook reads them back.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from lib import config
+
+PAPER_NAMES = {"cnn": "CNN", "cnn_lstm": "CNN-LSTM", "cnn_node": "CNN-NODE"}
+"""Model names of the paper's Table I."""
+
+
+def real_paths(root: Path) -> dict:
+    """The protocol's folders under the real-data root: train (list), test, crossday."""
+    root = Path(root)
+    return {"train": [root / d for d in config.REAL_TRAIN_DIRS],
+            "test": root / config.REAL_TEST_DIR, "crossday": root / config.REAL_CROSSDAY_DIR}
+
+
+def _sha(path: Path) -> str:
+    h = hashlib.sha1()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()[:16]
+
+
+def predict_checkpoint(path, data, camera: str = "both", max_frames: int = 0,
+                       progress: bool = False) -> dict:
+    """Predictions of the checkpoint at ``path`` on ``data`` (paths or DriveLogs).
+
+    Returns metrics (mse rad², rmse_deg, within_5deg %, n) plus ``pred`` and ``true`` (M,) rad.
+    """
+    from lib.checkpoint import load_checkpoint
+    from lib.evaluate import checkpoint_frameset, load_logs, metrics, predict, sample_labels
+
+    model, ckpt = load_checkpoint(path)
+    logs = load_logs(data, camera, progress, max_frames)
+    fs = checkpoint_frameset(ckpt, logs, camera, progress)
+    pre = ckpt["preprocess"]
+    pred = predict(model, fs, np.float32(pre["mean"]), np.float32(pre["std"]), progress=progress)
+    true = sample_labels(fs)
+    return {**metrics(pred, true), "pred": pred, "true": true}
+
+
+def evaluate_cached(path, data, key: str, camera: str = "both", max_frames: int = 0) -> dict:
+    """:func:`predict_checkpoint`, cached in ``<checkpoint>.metrics.json`` under ``key``.
+
+    The cache is tied to the checkpoint's content hash; ``pred`` and ``true`` are kept too.
+    """
+    path = Path(path)
+    cache = path.with_name(path.name + ".metrics.json")
+    digest = _sha(path)
+    stored = json.loads(cache.read_text()) if cache.exists() else {}
+    if stored.get("sha") != digest:
+        stored = {"sha": digest, "results": {}}
+    hit = stored["results"].get(key)
+    if hit is None:
+        r = predict_checkpoint(path, data, camera, max_frames)
+        hit = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in r.items()}
+        stored["results"][key] = hit
+        tmp = cache.with_name(f".{cache.name}.tmp")
+        tmp.write_text(json.dumps(stored))
+        os.replace(tmp, cache)
+    return {k: (np.asarray(v, np.float32) if k in ("pred", "true") else v) for k, v in hit.items()}
+
+
+def real_results(path, root: Path, profile: config.Profile) -> dict:
+    """Test (both, left, right) and cross-day results of a checkpoint on the real data."""
+    paths = real_paths(root)
+    cap = profile.real_max_frames
+    return {"test, both lenses": evaluate_cached(path, [paths["test"]], "test-both", "both", cap),
+            "test, left lens": evaluate_cached(path, [paths["test"]], "test-left", "left", cap),
+            "test, right lens": evaluate_cached(path, [paths["test"]], "test-right", "right", cap),
+            "cross-day (left)": evaluate_cached(path, [paths["crossday"]], "crossday", "left", cap)}
+
+
+def result_rows(results: dict, model: str, paper_mse: float | None = None) -> list[dict]:
+    """Table rows of {data name: metrics}, with the paper's MSE beside them."""
+    rows = []
+    for data, m in results.items():
+        rows.append({"model": model, "data": data, "mse_rad2": m["mse"],
+                     "rmse_deg": m["rmse_deg"], "within_5deg_%": m["within_5deg"], "n": m["n"],
+                     "paper_mse_rad2": paper_mse if paper_mse is not None else ""})
+    return rows
+
+
+def reference_rows(root: Path, profile: config.Profile, seq_len: int = 1) -> list[dict]:
+    """The constant (training mean) and previous-true-label reference points on the real test set."""
+    from lib.data.dataset import build_frameset
+    from lib.evaluate import constant_baseline, load_logs, previous_label_baseline, sample_labels
+
+    paths = real_paths(root)
+    cap = profile.real_max_frames
+    hw = (8, 8)  # only the labels matter here
+    train = build_frameset(load_logs(paths["train"], "both", False, cap), hw, seq_len=seq_len)
+    test = build_frameset(load_logs([paths["test"]], "both", False, cap), hw, seq_len=seq_len)
+    const = constant_baseline(sample_labels(train), sample_labels(test))
+    prev = previous_label_baseline(test)
+    return [{"model": "constant (training mean)", "data": "test, both lenses", "mse_rad2": const["mse"],
+             "rmse_deg": const["rmse_deg"], "within_5deg_%": const["within_5deg"], "n": const["n"],
+             "paper_mse_rad2": ""},
+            {"model": "previous true label (oracle)", "data": "test, both lenses",
+             "mse_rad2": prev["mse"], "rmse_deg": prev["rmse_deg"],
+             "within_5deg_%": prev["within_5deg"], "n": prev["n"], "paper_mse_rad2": ""}]
