@@ -142,7 +142,7 @@ def closed_loop_grid(spec, label: str, conds: list[Condition] | None = None,
     laps = profile.laps if laps is None else laps
     key = hashlib.sha1(json.dumps(
         [_spec_key(spec), [asdict(c) for c in conds], track, laps, latency_ms, actuation_ms,
-         profile.seed, _code_version()], sort_keys=True).encode()).hexdigest()[:16]
+         profile.seed, _code_version(CLOSED_LOOP_CODE)], sort_keys=True).encode()).hexdigest()[:16]
     cache_path = RUNS_DIR / "closed_loop" / f"{label}-{profile.name}.json"
     if cache and cache_path.exists():
         stored = json.loads(cache_path.read_text())
@@ -249,11 +249,18 @@ def record_specs(profile: Profile | None = None) -> list[RecordSpec]:
             RecordSpec("human_cw", "manual", p.human_frames, "cw", 0.75, s + 400)]
 
 
-def _code_version() -> str:
-    """A hash of the simulator and controller sources: recorded data is stale when they change."""
+RECORDING_CODE = ("sim", "control")
+"""Parts of lib whose change makes recorded data stale."""
+CLOSED_LOOP_CODE = RECORDING_CODE + ("models", "evaluate.py", "data/dataset.py")
+"""Parts of lib whose change makes cached closed-loop runs stale (the policy path included)."""
+
+
+def _code_version(parts=RECORDING_CODE) -> str:
+    """A hash of the sources under ``lib/<part>`` (folders or files)."""
     h = hashlib.sha1()
-    for folder in ("sim", "control"):
-        for path in sorted((config.ROOT / "lib" / folder).rglob("*")):
+    for part in parts:
+        root = config.ROOT / "lib" / part
+        for path in sorted(root.rglob("*")) if root.is_dir() else [root]:
             if path.suffix in (".py", ".json"):
                 h.update(path.read_bytes())
     return h.hexdigest()[:12]
@@ -274,7 +281,7 @@ def record_set(spec: RecordSpec, folder: Path, track: str = "paper",
             raise RuntimeError(f"{spec.name}: only {total} of {spec.frames} frames after 20 runs")
         seed = spec.seed + run
         controller = build_controller(spec.controller, trk, seed, speed)
-        path = folder / f"run_{run:02d}"
+        path = folder / f"{spec.name}_{run:02d}"
         remaining = spec.frames - total
         result = run_closed_loop(controller, track=trk, speed=speed, laps=10_000,
                                  start=(spec.start + 0.37 * run) % 1.0, direction=spec.direction,

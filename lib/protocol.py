@@ -60,6 +60,10 @@ def evaluate_cached(path, data, key: str, camera: str = "both", max_frames: int 
     The cache is tied to the checkpoint's content hash; ``pred`` and ``true`` are kept too.
     """
     path = Path(path)
+    items = data if isinstance(data, (list, tuple)) else [data]
+    sources = [str(getattr(x, "source", x)) + (f"#{len(x)}" if hasattr(x, "source") else "")
+               for x in items]
+    key = f"{key}|{camera}|{max_frames}|" + hashlib.sha1("|".join(sources).encode()).hexdigest()[:12]
     cache = path.with_name(path.name + ".metrics.json")
     digest = _sha(path)
     stored = json.loads(cache.read_text()) if cache.exists() else {}

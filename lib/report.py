@@ -10,6 +10,8 @@ import io
 import os
 from pathlib import Path
 
+import numpy as np
+
 from lib.config import REPORTS_DIR
 
 
@@ -31,6 +33,8 @@ def save_figure(fig, name: str, folder: Path | None = None, dpi: int = 110) -> P
 
 
 def _fmt(value) -> str:
+    if isinstance(value, np.floating):  # np.float32 is not a float subclass
+        value = float(value)
     if isinstance(value, float):
         if value != 0 and (abs(value) < 1e-2 or abs(value) >= 1e5):
             return f"{value:.3e}"

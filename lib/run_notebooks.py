@@ -25,7 +25,6 @@ def run_one(path: Path, timeout_s: int = 3600) -> float:
     """Execute ``path`` in place with a fresh kernel; return the wall time in seconds."""
     import nbformat
     from nbclient import NotebookClient
-    from nbclient.exceptions import CellExecutionError
 
     nb = nbformat.read(path, as_version=4)
     client = NotebookClient(nb, timeout=timeout_s, kernel_name="python3",
@@ -33,7 +32,7 @@ def run_one(path: Path, timeout_s: int = 3600) -> float:
     start = time.perf_counter()
     try:
         client.execute()
-    except CellExecutionError:
+    except Exception:  # a cell error, but also a cell timeout or a dead kernel
         nbformat.write(nb, path.with_suffix(".failed.ipynb"))
         raise
     tmp = path.with_name(f".{path.name}.tmp")
