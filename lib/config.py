@@ -208,7 +208,7 @@ PROFILES = {
         name="default", pd_train_frames=1200, pd_test_frames=600, human_frames=600,
         laps=10, starts=(0.0, 0.5), lightings=("constant", "varied"),
         sweep_gains=(0.03, 0.1, 0.3, 1.0), sweep_laps=2, model_lightings=("constant",),
-        cnn_epochs=6, cnn_batch=64, cnn_input=96, seq_epochs=25, seq_batch=128,
+        cnn_epochs=4, cnn_batch=64, cnn_input=64, seq_epochs=10, seq_batch=128,
         stacked_input=(33, 100), real_max_frames=0),
     "paper": Profile(name="paper"),
 }

@@ -80,9 +80,8 @@ def gain_heatmaps(rows: list[dict], kp_mark: float = config.KP, kd_mark: float =
             ax.set_ylabel("Kd (deg / px per sample)")
             if kp_mark in gains and kd_mark in gains:
                 ax.scatter([gains.index(kp_mark)], [gains.index(kd_mark)], marker="s", s=500,
-                           facecolors="none", edgecolors="cyan", lw=2, label="paper's gains")
-                ax.legend(loc="upper right", fontsize=7)
-            ax.set_title(f"{name} at {v} m/s")
+                           facecolors="none", edgecolors="cyan", lw=2)
+            ax.set_title(f"{name} at {v} m/s (cyan square: the paper's gains)", fontsize=10)
             fig.colorbar(im, ax=ax, fraction=0.046)
     fig.tight_layout()
     return fig

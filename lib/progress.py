@@ -18,3 +18,6 @@ def tqdm(*args, nested: bool = False, **kwargs):
         if nested:
             kwargs["disable"] = True
     return _tqdm(*args, **kwargs)
+
+
+tqdm.write = _tqdm.write  # print without breaking an active bar, as tqdm.write does

@@ -1,0 +1,112 @@
+"""The named models of the course: one training recipe each, trained once per profile.
+
+Notebooks 02-04 obtain every model through :func:`ensure` — it trains the recipe when its
+checkpoint is missing (or resumes an interrupted run) and otherwise loads it — so each notebook
+runs on its own and none copies another's training code or numbers.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from lib import config
+from lib.config import RUNS_DIR, Profile, get_profile
+from lib.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """How one named model is trained."""
+
+    model: str
+    """Model name for lib.models.build_model: "cnn" | "cnn_lstm" | "cnn_node"."""
+    data: str
+    """"sim" (notebook 01's recorded sets) or "real" (the authors' folders)."""
+    sets: tuple
+    """Sim: set names of lib.experiments.record_specs; real: "pd" and/or "human" training folders."""
+    camera: str
+    """Lenses used: "left" | "right" | "both"."""
+    description: str
+    """One line for tables and legends."""
+    cfg: dict = field(default_factory=dict)
+    """Model configuration beyond the profile's input size."""
+
+
+REAL_FOLDERS = dict(zip(("pd", "human"), config.REAL_TRAIN_DIRS))
+"""The real training folders by short name."""
+_ENRICHED_SIM = ("pd_train", "human_ccw", "human_cw")
+_BOTH_REAL = ("pd", "human")
+
+RECIPES = {
+    "cnn_sim": Recipe("cnn", "sim", ("pd_train",), "left", "CNN (ResNet-18), sim PD data, left lens"),
+    "cnn_real": Recipe("cnn", "real", _BOTH_REAL, "both", "CNN (ResNet-18), real data"),
+    "cnn_lstm_first_sim": Recipe("cnn_lstm", "sim", ("pd_train", "human_ccw"), "left",
+                                 "CNN-LSTM, first data set (left lens, PD + human ccw)"),
+    "cnn_lstm_sim": Recipe("cnn_lstm", "sim", _ENRICHED_SIM, "both",
+                           "CNN-LSTM, enriched data set (both lenses, human both ways)"),
+    "cnn_lstm_stacked_sim": Recipe("cnn_lstm", "sim", _ENRICHED_SIM, "both",
+                                   "CNN-LSTM, authors' stacked image, enriched set",
+                                   {"variant": "stacked"}),
+    "cnn_lstm_t1_sim": Recipe("cnn_lstm", "sim", _ENRICHED_SIM, "both",
+                              "CNN-LSTM, single frame (T = 1), enriched set", {"seq_len": 1}),
+    "cnn_lstm_first_real": Recipe("cnn_lstm", "real", ("pd",), "left",
+                                  "CNN-LSTM, real PD folder, left lens only"),
+    "cnn_lstm_real": Recipe("cnn_lstm", "real", _BOTH_REAL, "both", "CNN-LSTM, real data"),
+    "cnn_node_euler_sim": Recipe("cnn_node", "sim", _ENRICHED_SIM, "both",
+                                 "CNN-NODE (Euler), enriched set", {"method": "euler"}),
+    "cnn_node_rk4_sim": Recipe("cnn_node", "sim", _ENRICHED_SIM, "both",
+                               "CNN-NODE (RK4), enriched set", {"method": "rk4"}),
+    "cnn_node_euler_real": Recipe("cnn_node", "real", _BOTH_REAL, "both",
+                                  "CNN-NODE (Euler), real data", {"method": "euler"}),
+    "cnn_node_rk4_real": Recipe("cnn_node", "real", _BOTH_REAL, "both",
+                                "CNN-NODE (RK4), real data", {"method": "rk4"}),
+}
+"""Every named model of the notebooks."""
+
+
+def checkpoint_path(key: str, profile: Profile | None = None) -> Path:
+    """Where the model ``key`` of ``profile`` is kept: runs/<profile>/<key>.pt."""
+    profile = profile or get_profile()
+    return RUNS_DIR / profile.name / f"{key}.pt"
+
+
+def recipe(key: str) -> Recipe:
+    """The recipe called ``key`` (ConfigError listing the names otherwise)."""
+    try:
+        return RECIPES[key]
+    except KeyError:
+        raise ConfigError(f"unknown model {key!r}; choose one of {', '.join(RECIPES)}") from None
+
+
+def training_data(r: Recipe, profile: Profile, real_root: Path | None = None) -> list:
+    """The training logs (sim DriveLogs) or folders (real paths) of a recipe."""
+    if r.data == "sim":
+        from lib.experiments import ensure_datasets, load_logs
+
+        sets = ensure_datasets(profile)
+        lenses = ("left", "right") if r.camera == "both" else (r.camera,)
+        return [log for name in r.sets for log in load_logs(sets[name], cameras=lenses)]
+    root = real_root or config.real_data_root()
+    if root is None:
+        raise ConfigError("this model trains on the real data: set RACECAR_REAL_DATA")
+    return [Path(root) / REAL_FOLDERS[name] for name in r.sets]
+
+
+def ensure(key: str, profile: Profile | None = None, real_root: Path | None = None,
+           progress: bool = True):
+    """Train (or load, or resume) the model ``key``; returns lib.train's TrainResult."""
+    from lib.train import fit
+
+    profile = profile or get_profile()
+    r = recipe(key)
+    data = training_data(r, profile, real_root)
+    return fit(r.model, dict(r.cfg), data, profile, checkpoint_path(key, profile),
+               camera=r.camera, progress=progress)
+
+
+def sim_test_logs(profile: Profile | None = None, camera: str = "left") -> list:
+    """The simulated test set (notebook 01's separate PD run) with the lenses ``camera`` asks for."""
+    from lib.experiments import ensure_datasets, load_logs
+
+    lenses = ("left", "right") if camera == "both" else (camera,)
+    return load_logs(ensure_datasets(profile or get_profile())["pd_test"], cameras=lenses)
