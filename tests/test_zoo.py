@@ -1,0 +1,47 @@
+"""The model zoo: named recipes trained once per profile."""
+import dataclasses
+
+import pytest
+
+from lib import config, experiments, zoo
+from lib.errors import ConfigError
+
+
+def test_every_recipe_is_well_formed():
+    from lib.models import MODEL_NAMES
+    for key, r in zoo.RECIPES.items():
+        assert r.model in MODEL_NAMES and r.data in ("sim", "real") and r.camera in ("left", "right", "both")
+        if r.data == "sim":
+            names = {s.name for s in experiments.record_specs(config.PROFILES["smoke"])}
+            assert set(r.sets) <= names, key
+        else:
+            assert set(r.sets) <= set(zoo.REAL_FOLDERS), key
+
+
+def test_unknown_recipe_and_missing_real_data(monkeypatch):
+    with pytest.raises(ConfigError, match="unknown model 'nope'"):
+        zoo.recipe("nope")
+    monkeypatch.delenv("RACECAR_REAL_DATA", raising=False)
+    with pytest.raises(ConfigError, match="RACECAR_REAL_DATA"):
+        zoo.training_data(zoo.recipe("cnn_real"), config.PROFILES["smoke"])
+
+
+def test_checkpoint_path_is_per_profile():
+    a = zoo.checkpoint_path("cnn_sim", config.PROFILES["smoke"])
+    b = zoo.checkpoint_path("cnn_sim", config.PROFILES["default"])
+    assert a != b and a.name == "cnn_sim.pt" and a.parent.name == "smoke"
+
+
+def test_ensure_trains_once_then_loads(tmp_path, monkeypatch):
+    monkeypatch.setattr(experiments, "DATA_DIR", tmp_path / "data")
+    monkeypatch.setattr(zoo, "RUNS_DIR", tmp_path / "runs")
+    tiny = dataclasses.replace(config.PROFILES["smoke"], name="tiny", pd_train_frames=12,
+                               pd_test_frames=8, human_frames=8, seq_epochs=1, seq_batch=8,
+                               stacked_input=(33, 100))
+    first = zoo.ensure("cnn_lstm_stacked_sim", tiny, progress=False)
+    path = zoo.checkpoint_path("cnn_lstm_stacked_sim", tiny)
+    assert path.exists() and first.epochs_run == [1]
+    again = zoo.ensure("cnn_lstm_stacked_sim", tiny, progress=False)
+    assert again.epochs_run == [] and again.history == first.history
+    logs = zoo.sim_test_logs(tiny, "both")
+    assert {c for log in logs for c in log.camera} == {"left", "right"}
