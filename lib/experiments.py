@@ -11,6 +11,7 @@ import hashlib
 import itertools
 import json
 import os
+import re
 import shutil
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
@@ -132,7 +133,7 @@ def closed_loop_grid(spec, label: str, conds: list[Condition] | None = None,
     """Run ``spec`` over a grid of conditions (default: the profile's), in parallel processes.
 
     Returns one row per condition (see :func:`run_condition`) with ``controller = label``.
-    Results are cached in ``runs/closed_loop/<label>-<profile>.json`` under a key of everything
+    Results are cached in ``runs/closed_loop/<label>-<profile>.json`` (label made file-safe) under a key of everything
     that decides them, so a second call (or another notebook) reads them back.
     """
     from lib.progress import tqdm
@@ -143,7 +144,7 @@ def closed_loop_grid(spec, label: str, conds: list[Condition] | None = None,
     key = hashlib.sha1(json.dumps(
         [_spec_key(spec), [asdict(c) for c in conds], track, laps, latency_ms, actuation_ms,
          profile.seed, _code_version(CLOSED_LOOP_CODE)], sort_keys=True).encode()).hexdigest()[:16]
-    cache_path = RUNS_DIR / "closed_loop" / f"{label}-{profile.name}.json"
+    cache_path = _grid_path(label, profile)
     if cache and cache_path.exists():
         stored = json.loads(cache_path.read_text())
         if stored.get("key") == key:
@@ -172,10 +173,16 @@ def closed_loop_grid(spec, label: str, conds: list[Condition] | None = None,
     return rows
 
 
+def _grid_path(label: str, profile: Profile) -> Path:
+    """runs/closed_loop/<label as a file name>-<profile>.json."""
+    slug = re.sub(r"[^A-Za-z0-9._=-]+", "_", label).strip("_")
+    return RUNS_DIR / "closed_loop" / f"{slug}-{profile.name}.json"
+
+
 def load_grid(label: str, profile: Profile | None = None) -> list[dict] | None:
     """The cached rows of a grid run by an earlier notebook, or None."""
     profile = profile or get_profile()
-    path = RUNS_DIR / "closed_loop" / f"{label}-{profile.name}.json"
+    path = _grid_path(label, profile)
     return json.loads(path.read_text())["rows"] if path.exists() else None
 
 

@@ -299,3 +299,10 @@ def test_policy_latency_ms(tmp_path):
     assert lat["median_ms"] <= lat["p95_ms"]
     assert lat["budget_ms"] == pytest.approx(1000 * config.DT) == pytest.approx(40.0)
     assert lat["threads"] == 1
+
+
+def test_grid_cache_file_name_is_safe_for_any_label(tmp_path, monkeypatch):
+    monkeypatch.setattr(experiments, "RUNS_DIR", tmp_path)
+    path = experiments._grid_path("PD (paper's /Ts)", config.PROFILES["smoke"])
+    assert path.parent == tmp_path / "closed_loop" and "/" not in path.name
+    assert path.name.endswith("-smoke.json")
