@@ -25,6 +25,8 @@ from lib.config import DATA_DIR, RUNS_DIR, Profile, get_profile
 
 DIRECTIONS = ("ccw", "cw")
 """Both driving directions on a track."""
+CACHE_STATS = {"grids_run": 0, "grids_cached": 0}
+"""How many closed-loop grids this process ran and read from the cache (for run-time notes)."""
 SUMMARY_KEYS = ("laps_completed", "off_track", "mean_abs_cte_m", "rms_cte_m", "max_abs_cte_m",
                 "mean_abs_dsteer", "steer_jerk", "sim_time_s", "wall_time_s", "frames")
 """Keys of a run summary kept in grid rows."""
@@ -148,7 +150,9 @@ def closed_loop_grid(spec, label: str, conds: list[Condition] | None = None,
     if cache and cache_path.exists():
         stored = json.loads(cache_path.read_text())
         if stored.get("key") == key:
+            CACHE_STATS["grids_cached"] += 1
             return stored["rows"]
+    CACHE_STATS["grids_run"] += 1
     jobs = [(spec, c, track, laps, latency_ms, actuation_ms, profile.seed) for c in conds]
     rows: list[dict] = []
     bar = tqdm(total=len(jobs), desc=f"closed loop: {label}", disable=not progress)
@@ -390,3 +394,16 @@ def first_failure(rows: list[dict]) -> Condition | None:
         if r["laps_completed"] < r["laps_asked"]:
             return Condition(r["speed"], r["direction"], r["start"], r["lighting"])
     return None
+
+
+def run_time_note(t0: float, profile: Profile) -> str:
+    """One line for the end of a notebook: its run time, and how much came from caches."""
+    import time
+
+    from lib.zoo import STATS
+
+    minutes = (time.perf_counter() - t0) / 60
+    return (f"notebook run time: {minutes:.1f} min (profile {profile.name}); closed-loop grids: "
+            f"{CACHE_STATS['grids_run']} run now, {CACHE_STATS['grids_cached']} read from cache; "
+            f"models: {STATS['trained']} trained now, {STATS['loaded']} loaded from runs/ "
+            "(a fresh clone computes everything)")

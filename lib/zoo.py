@@ -64,6 +64,10 @@ RECIPES = {
 """Every named model of the notebooks."""
 
 
+STATS = {"trained": 0, "loaded": 0}
+"""How many models this process trained (or resumed) and loaded complete from runs/."""
+
+
 def checkpoint_path(key: str, profile: Profile | None = None) -> Path:
     """Where the model ``key`` of ``profile`` is kept: runs/<profile>/<key>.pt."""
     profile = profile or get_profile()
@@ -100,8 +104,10 @@ def ensure(key: str, profile: Profile | None = None, real_root: Path | None = No
     profile = profile or get_profile()
     r = recipe(key)
     data = training_data(r, profile, real_root)
-    return fit(r.model, dict(r.cfg), data, profile, checkpoint_path(key, profile),
-               camera=r.camera, progress=progress)
+    result = fit(r.model, dict(r.cfg), data, profile, checkpoint_path(key, profile),
+                 camera=r.camera, progress=progress)
+    STATS["trained" if result.epochs_run else "loaded"] += 1
+    return result
 
 
 def sim_test_logs(profile: Profile | None = None, camera: str = "left") -> list:
