@@ -248,7 +248,7 @@ def make_rng(seed: int, *keys: int | str) -> np.random.Generator:
     String keys are hashed stably (not with python's salted ``hash``), so ``make_rng(0, "lighting")``
     is the same in every process.
     """
-    words = [int(seed)]
+    words = [int(seed) & 0xFFFFFFFFFFFFFFFF]
     for key in keys:
         if isinstance(key, str):
             words.extend(key.encode())

@@ -22,6 +22,7 @@ import numpy as np
 
 from lib import config
 from lib.config import DATA_DIR, RUNS_DIR, Profile, get_profile
+from lib.io import atomic_write
 
 DIRECTIONS = ("ccw", "cw")
 """Both driving directions on a track."""
@@ -148,7 +149,10 @@ def closed_loop_grid(spec, label: str, conds: list[Condition] | None = None,
          profile.seed, _code_version(CLOSED_LOOP_CODE)], sort_keys=True).encode()).hexdigest()[:16]
     cache_path = _grid_path(label, profile)
     if cache and cache_path.exists():
-        stored = json.loads(cache_path.read_text())
+        try:
+            stored = json.loads(cache_path.read_text())
+        except (OSError, ValueError):  # a damaged cache is a miss
+            stored = {}
         if stored.get("key") == key:
             CACHE_STATS["grids_cached"] += 1
             return stored["rows"]
@@ -170,10 +174,7 @@ def closed_loop_grid(spec, label: str, conds: list[Condition] | None = None,
         row["controller"] = label
         row["latency_ms"] = latency_ms
     if cache:
-        cache_path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = cache_path.with_name(f".{cache_path.name}.tmp")
-        tmp.write_text(json.dumps({"key": key, "rows": rows}, indent=1))
-        os.replace(tmp, cache_path)
+        atomic_write(cache_path, json.dumps({"key": key, "rows": rows}, indent=1))
     return rows
 
 
@@ -250,6 +251,13 @@ class RecordSpec:
     """Seed of the runs (each further run adds 1)."""
 
 
+def data_version(profile: Profile | None = None, track: str = "paper") -> str:
+    """A hash of what decides the recorded data sets (specs, track, simulator code)."""
+    specs = [asdict(s) for s in record_specs(profile)]
+    return hashlib.sha1(json.dumps([specs, track, _code_version()], sort_keys=True)
+                        .encode()).hexdigest()[:10]
+
+
 def record_specs(profile: Profile | None = None) -> list[RecordSpec]:
     """The data sets of notebook 01: PD train and test (separate runs), human laps both ways."""
     p = profile or get_profile()
@@ -260,7 +268,7 @@ def record_specs(profile: Profile | None = None) -> list[RecordSpec]:
             RecordSpec("human_cw", "manual", p.human_frames, "cw", 0.75, s + 400)]
 
 
-RECORDING_CODE = ("sim", "control")
+RECORDING_CODE = ("sim", "control", "config.py", "data/bags.py")
 """Parts of lib whose change makes recorded data stale."""
 CLOSED_LOOP_CODE = RECORDING_CODE + ("models", "evaluate.py", "data/dataset.py")
 """Parts of lib whose change makes cached closed-loop runs stale (the policy path included)."""
@@ -319,8 +327,11 @@ def ensure_datasets(profile: Profile | None = None, track: str = "paper",
     specs = record_specs(profile)
     want = {"track": track, "code": _code_version(), "specs": [asdict(s) for s in specs]}
     manifest = root / "manifest.json"
-    if not force and manifest.exists():
-        have = json.loads(manifest.read_text())
+    try:
+        have = json.loads(manifest.read_text()) if not force and manifest.exists() else None
+    except (OSError, ValueError):  # a damaged manifest: record again
+        have = None
+    if have:
         if have.get("spec") == want and all((root / p).exists() for ps in have["sets"].values()
                                             for p in ps):
             return {k: [root / p for p in v] for k, v in have["sets"].items()}
@@ -329,10 +340,8 @@ def ensure_datasets(profile: Profile | None = None, track: str = "paper",
     sets = {}
     for spec in tqdm(specs, desc="recording data sets"):
         sets[spec.name] = record_set(spec, root / spec.name, track)
-    tmp = manifest.with_name(".manifest.json.tmp")
-    tmp.write_text(json.dumps({"spec": want, "sets": {k: [str(p.relative_to(root)) for p in v]
-                                                      for k, v in sets.items()}}, indent=1))
-    os.replace(tmp, manifest)
+    atomic_write(manifest, json.dumps({"spec": want, "sets": {
+        k: [str(p.relative_to(root)) for p in v] for k, v in sets.items()}}, indent=1))
     return sets
 
 

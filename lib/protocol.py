@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 
 from lib import config
+from lib.io import atomic_write
 
 PAPER_NAMES = {"cnn": "CNN", "cnn_lstm": "CNN-LSTM", "cnn_node": "CNN-NODE"}
 """Model names of the paper's Table I."""
@@ -74,9 +74,7 @@ def evaluate_cached(path, data, key: str, camera: str = "both", max_frames: int 
         r = predict_checkpoint(path, data, camera, max_frames)
         hit = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in r.items()}
         stored["results"][key] = hit
-        tmp = cache.with_name(f".{cache.name}.tmp")
-        tmp.write_text(json.dumps(stored))
-        os.replace(tmp, cache)
+        atomic_write(cache, json.dumps(stored))
     return {k: (np.asarray(v, np.float32) if k in ("pred", "true") else v) for k, v in hit.items()}
 
 

@@ -7,18 +7,12 @@ from __future__ import annotations
 
 import csv
 import io
-import os
 from pathlib import Path
 
 import numpy as np
 
 from lib.config import REPORTS_DIR
-
-
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+from lib.io import atomic_write
 
 
 def save_figure(fig, name: str, folder: Path | None = None, dpi: int = 110) -> Path:
@@ -28,7 +22,7 @@ def save_figure(fig, name: str, folder: Path | None = None, dpi: int = 110) -> P
     for ext in ("png", "pdf"):
         buf = io.BytesIO()
         fig.savefig(buf, format=ext, dpi=dpi, bbox_inches="tight")
-        _atomic_write_bytes(folder / f"{name}.{ext}", buf.getvalue())
+        atomic_write(folder / f"{name}.{ext}", buf.getvalue())
     return folder / f"{name}.png"
 
 
@@ -60,12 +54,12 @@ def save_table(rows: list[dict], name: str, folder: Path | None = None,
     folder.mkdir(parents=True, exist_ok=True)
     columns = columns or (list(rows[0]) if rows else [])
     md = markdown_table(rows, columns)
-    _atomic_write_bytes(folder / f"{name}.md", md.encode())
+    atomic_write(folder / f"{name}.md", md.encode())
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=columns, extrasaction="ignore")
     writer.writeheader()
     writer.writerows(rows)
-    _atomic_write_bytes(folder / f"{name}.csv", buf.getvalue().encode())
+    atomic_write(folder / f"{name}.csv", buf.getvalue().encode())
     return md
 
 

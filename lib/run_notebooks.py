@@ -14,6 +14,8 @@ import time
 from pathlib import Path
 
 from lib.config import REPORTS_DIR, ROOT, get_profile
+from lib.errors import RacecarError
+from lib.io import atomic_write
 
 
 def notebooks(folder: Path = ROOT / "notebooks") -> list[Path]:
@@ -35,9 +37,7 @@ def run_one(path: Path, timeout_s: int = 3600) -> float:
     except Exception:  # a cell error, but also a cell timeout or a dead kernel
         nbformat.write(nb, path.with_suffix(".failed.ipynb"))
         raise
-    tmp = path.with_name(f".{path.name}.tmp")
-    nbformat.write(nb, tmp)
-    os.replace(tmp, path)
+    atomic_write(path, nbformat.writes(nb) + "\n")
     path.with_suffix(".failed.ipynb").unlink(missing_ok=True)
     return time.perf_counter() - start
 
@@ -46,9 +46,20 @@ def main(argv: list[str] | None = None) -> int:
     """Run the notebooks; return the exit code."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--profile", default=None, help="smoke | default | paper")
+    parser.add_argument("--cell-timeout", type=int, default=None,
+                        help="seconds one cell may run (default: 1 h; 24 h in the paper profile)")
     parser.add_argument("notebooks", nargs="*", type=Path, help="default: all, in order")
     args = parser.parse_args(argv)
-    profile = get_profile(args.profile)
+    try:
+        profile = get_profile(args.profile)
+    except RacecarError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    timeout = args.cell_timeout or (86400 if profile.name == "paper" else 3600)
+    missing = [p for p in args.notebooks if not p.is_file()]
+    if missing:
+        print(f"error: {missing[0]}: no such notebook", file=sys.stderr)
+        return 2
     os.environ["RACECAR_PROFILE"] = profile.name
     REPORTS_DIR.mkdir(parents=True, exist_ok=True)
     paths = args.notebooks or notebooks()
@@ -59,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     for path in paths:
         print(f"[{profile.name}] running {path.name} ...", flush=True)
         try:
-            seconds = run_one(path)
+            seconds = run_one(path, timeout)
         except Exception as exc:  # noqa: BLE001 - report and stop the job
             print(f"FAILED {path.name}: {str(exc).strip().splitlines()[-1] if str(exc).strip() else exc}"
                   f"\n  (executed copy with the error: {path.with_suffix('.failed.ipynb').name})",

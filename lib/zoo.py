@@ -69,9 +69,18 @@ STATS = {"trained": 0, "loaded": 0}
 
 
 def checkpoint_path(key: str, profile: Profile | None = None) -> Path:
-    """Where the model ``key`` of ``profile`` is kept: runs/<profile>/<key>.pt."""
+    """Where the model ``key`` of ``profile`` is kept: runs/<profile>/<key>.pt.
+
+    Models trained on simulated data go under runs/<profile>/sim-<data version>/, so that
+    re-recorded data sets (another simulator or controller) train new models.
+    """
+    from lib.experiments import data_version
+
     profile = profile or get_profile()
-    return RUNS_DIR / profile.name / f"{key}.pt"
+    folder = RUNS_DIR / profile.name
+    if recipe(key).data == "sim":
+        folder = folder / f"sim-{data_version(profile)}"
+    return folder / f"{key}.pt"
 
 
 def recipe(key: str) -> Recipe:

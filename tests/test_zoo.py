@@ -29,7 +29,9 @@ def test_unknown_recipe_and_missing_real_data(monkeypatch):
 def test_checkpoint_path_is_per_profile():
     a = zoo.checkpoint_path("cnn_sim", config.PROFILES["smoke"])
     b = zoo.checkpoint_path("cnn_sim", config.PROFILES["default"])
-    assert a != b and a.name == "cnn_sim.pt" and a.parent.name == "smoke"
+    assert a != b and a.name == "cnn_sim.pt" and a.parent.parent.name == "smoke"
+    assert a.parent.name.startswith("sim-")
+    assert zoo.checkpoint_path("cnn_real", config.PROFILES["smoke"]).parent.name == "smoke"
 
 
 def test_ensure_trains_once_then_loads(tmp_path, monkeypatch):

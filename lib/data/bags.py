@@ -678,6 +678,8 @@ class DriveLogWriter:
                            "expected (H, W, 3) uint8 BGR")
         if self.compressed:
             ok, buf = cv2.imencode(".jpg", image_bgr, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
+            if not ok:
+                raise BagError(f"{self.path}: JPEG encoding of a {image_bgr.shape} frame failed")
             return self.write_compressed(camera, stamp_ns, buf.tobytes(), "jpeg", topic=topic)
         frame = f"zed_{camera}_camera_optical_frame"
         self.write_message(self._image_topic(camera, topic, False), IMAGE_TYPE, stamp_ns,

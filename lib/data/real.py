@@ -202,7 +202,10 @@ def import_real(folder, out, fmt: str = "sqlite3", camera: str = "both",
             ns, label = int(rows.stamps_ns[i]), float(rows.steering[i])
             if ns < last or (ns == last and label != last_label):
                 ns = last + 1
-            data = rows.files[i].read_bytes()
+            try:
+                data = rows.files[i].read_bytes()
+            except OSError as exc:
+                raise BagError(f"{rows.files[i]}: cannot read ({exc.strerror or exc})") from None
             if not data:
                 raise BagError(f"{rows.files[i]}: empty image file")
             kind = "png" if rows.files[i].suffix.lower() == ".png" else "jpeg"
