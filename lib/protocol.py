@@ -80,7 +80,10 @@ def evaluate_cached(path, data, key: str, camera: str = "both", max_frames: int 
 
 def real_results(path, root: Path, profile: config.Profile) -> dict:
     """Test (both, left, right) and cross-day results of a checkpoint on the real data."""
+    from lib.data.dataset import check_separate
+
     paths = real_paths(root)
+    check_separate([paths["test"], paths["crossday"]], paths["train"])
     cap = profile.real_max_frames
     return {"test, both lenses": evaluate_cached(path, [paths["test"]], "test-both", "both", cap),
             "test, left lens": evaluate_cached(path, [paths["test"]], "test-left", "left", cap),

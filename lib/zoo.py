@@ -121,7 +121,10 @@ def ensure(key: str, profile: Profile | None = None, real_root: Path | None = No
 
 def sim_test_logs(profile: Profile | None = None, camera: str = "left") -> list:
     """The simulated test set (notebook 01's separate PD run) with the lenses ``camera`` asks for."""
+    from lib.data.dataset import check_separate
     from lib.experiments import ensure_datasets, load_logs
 
+    sets = ensure_datasets(profile or get_profile())
+    check_separate(sets["pd_test"], [p for name in _ENRICHED_SIM for p in sets[name]])
     lenses = ("left", "right") if camera == "both" else (camera,)
-    return load_logs(ensure_datasets(profile or get_profile())["pd_test"], cameras=lenses)
+    return load_logs(sets["pd_test"], cameras=lenses)

@@ -47,3 +47,13 @@ def test_ensure_trains_once_then_loads(tmp_path, monkeypatch):
     assert again.epochs_run == [] and again.history == first.history
     logs = zoo.sim_test_logs(tiny, "both")
     assert {c for log in logs for c in log.camera} == {"left", "right"}
+
+
+def test_test_sets_are_separate_recordings(real_root):
+    from lib import protocol
+    from lib.data.dataset import check_separate
+    from lib.errors import DataError
+    paths = protocol.real_paths(real_root)
+    check_separate([paths["test"]], paths["train"])  # the protocol's folders pass
+    with pytest.raises(DataError, match="separate recording"):
+        check_separate([paths["train"][0]], paths["train"])
