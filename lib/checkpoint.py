@@ -11,7 +11,6 @@ Keys: ``format`` (``"racecar-il-checkpoint"``), ``format_version``, ``model_name
 """
 from __future__ import annotations
 
-import os
 import pickle
 import zipfile
 from pathlib import Path
@@ -21,6 +20,7 @@ import torch
 
 from lib import config
 from lib.errors import CheckpointError
+from lib.io import atomic_path
 
 FORMAT = "racecar-il-checkpoint"
 """Value of the ``format`` key of every checkpoint."""
@@ -53,16 +53,10 @@ def plain(value, what: str = "value"):
 
 
 def atomic_torch_save(obj, path: Path) -> Path:
-    """``torch.save(obj)`` to ``path`` through a temporary file in the same folder and ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
+    """``torch.save(obj)`` to ``path`` atomically (lib.io.atomic_path)."""
+    with atomic_path(path) as tmp:
         torch.save(obj, tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+    return Path(path)
 
 
 def save_checkpoint(path, model: torch.nn.Module, *, model_name: str, model_cfg: dict,

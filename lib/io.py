@@ -1,26 +1,39 @@
 """Atomic file writes: a final name only ever holds a complete file."""
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 from pathlib import Path
-
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 
 
-def atomic_write(path, data: bytes | str) -> Path:
-    """Write ``data`` to ``path`` through a unique temporary file in the same folder."""
+@contextlib.contextmanager
+def atomic_path(path, suffix: str = ""):
+    """Yield a unique temporary path beside ``path``; on a clean exit it becomes ``path``.
+
+    ``suffix`` keeps an extension that a writer needs (e.g. ".gif"). On an exception the
+    temporary file is removed and ``path`` is left as it was.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{suffix}", dir=path.parent)
+    os.close(fd)
+    tmp = Path(name)
     try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data.encode() if isinstance(data, str) else data)
+        yield tmp
         os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the file the usual mode
         os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def atomic_write(path, data: bytes | str) -> Path:
+    """Write ``data`` (bytes, or str as UTF-8) to ``path`` atomically."""
+    if not isinstance(data, (bytes, str)):
+        raise TypeError(f"{path}: atomic_write takes bytes or str, not {type(data).__name__}")
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data.encode() if isinstance(data, str) else data)
+    return Path(path)

@@ -23,6 +23,7 @@ from pathlib import Path
 import torch
 
 from lib.errors import CheckpointError, ConfigError
+from lib.io import atomic_path
 
 META_FILE = "racecar.json"
 """Name of the extra file in the TorchScript archive holding name, cfg, seq_len, input_hw, init."""
@@ -42,11 +43,6 @@ def _quiet_eval(model: torch.nn.Module):
         model.train(was_training)
 
 
-def _tmp_for(path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return path.with_name(f".{path.name}.{os.getpid()}.tmp")
-
-
 def export_torchscript(model: torch.nn.Module, example: torch.Tensor, path) -> Path:
     """Trace ``model`` (eval mode) on ``example`` (B, T, 3, H, W) and save it atomically to ``path``.
 
@@ -58,14 +54,9 @@ def export_torchscript(model: torch.nn.Module, example: torch.Tensor, path) -> P
             "seq_len": getattr(model, "seq_len", int(example.shape[1])),
             "input_hw": list(getattr(model, "input_hw", example.shape[-2:])),
             "init": getattr(model, "init", "")}
-    tmp = _tmp_for(path)
-    try:
-        with _quiet_eval(model):
-            traced = torch.jit.trace(model, example, check_trace=False)
-            torch.jit.save(traced, str(tmp), _extra_files={META_FILE: json.dumps(meta)})
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    with atomic_path(path) as tmp, _quiet_eval(model):
+        traced = torch.jit.trace(model, example, check_trace=False)
+        torch.jit.save(traced, str(tmp), _extra_files={META_FILE: json.dumps(meta)})
     return path
 
 
@@ -112,12 +103,7 @@ def export_onnx(model: torch.nn.Module, example: torch.Tensor, path) -> Path:
         raise ConfigError("ONNX not available here because the 'onnx' package is not installed "
                           "(torch.onnx needs it to serialise the graph); use export_torchscript") from None
     path = Path(path)
-    tmp = _tmp_for(path)
-    try:
-        with _quiet_eval(model):
-            torch.onnx.export(model, (example,), str(tmp), dynamo=False,
-                              input_names=["x"], output_names=["steering"])
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    with atomic_path(path, ".onnx") as tmp, _quiet_eval(model):
+        torch.onnx.export(model, (example,), str(tmp), dynamo=False,
+                          input_names=["x"], output_names=["steering"])
     return path

@@ -1,7 +1,6 @@
 """Pictures of closed-loop runs: the top-down map coloured by |CTE|, steering versus time, an animation."""
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -151,13 +150,9 @@ def save_gif(anim, path, fps: float = 10.0) -> Path:
     """Write the animation as a GIF with Pillow (atomically); return the path."""
     from matplotlib.animation import PillowWriter
 
+    from lib.io import atomic_path
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.gif")
-    try:
+    with atomic_path(path, ".gif") as tmp:
         anim.save(tmp, writer=PillowWriter(fps=fps))
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return path
