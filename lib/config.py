@@ -205,10 +205,10 @@ PROFILES = {
         cnn_epochs=1, cnn_batch=32, cnn_input=64, seq_epochs=1, seq_batch=64,
         stacked_input=(33, 100), real_max_frames=60),
     "default": Profile(
-        name="default", pd_train_frames=1200, pd_test_frames=600, human_frames=600,
+        name="default", pd_train_frames=900, pd_test_frames=600, human_frames=900,
         laps=10, starts=(0.0, 0.5), lightings=("constant", "varied"),
         sweep_gains=(0.03, 0.1, 0.3, 1.0), sweep_laps=2, model_lightings=("constant",),
-        cnn_epochs=4, cnn_batch=64, cnn_input=64, seq_epochs=10, seq_batch=128,
+        cnn_epochs=4, cnn_batch=64, cnn_input=64, seq_epochs=7, seq_batch=64,
         stacked_input=(33, 100), real_max_frames=0),
     "paper": Profile(name="paper"),
 }

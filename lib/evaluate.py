@@ -208,7 +208,9 @@ class ModelPolicy:
 
     Sequence models see the last ``seq_len`` frames, oldest first; at the start (and after
     :meth:`reset`) the buffer is filled by repeating the first frame, so the first command
-    needs no warm-up. ``timings_ms`` holds the wall time of every call (preprocessing and
+    needs no warm-up. Models with per-frame trunk features (``frame_features``) buffer those
+    (T, 50) instead of frames, so each call runs the trunk once (``encode`` + ``forward_features``,
+    equal to ``model(x)`` up to float rounding); the stacked layout re-runs its trunk each call. ``timings_ms`` holds the wall time of every call (preprocessing and
     forward pass), ms.
     """
 
@@ -225,6 +227,8 @@ class ModelPolicy:
         self.mean = np.asarray(preprocess["mean"], np.float32)
         self.std = np.asarray(preprocess["std"], np.float32)
         self.saturation = saturation
+        self.cache_features = bool(getattr(model, "frame_features", False)) and self.seq_len > 1
+        """Sequence models with per-frame features keep the last seq_len trunk features, not frames."""
         self._buffer: collections.deque = collections.deque(maxlen=self.seq_len)
         self.timings_ms: list[float] = []
 
@@ -260,11 +264,15 @@ class ModelPolicy:
             raise DataError(f"{self.name}: the observation has no {self.lens!r} frame")
         with torch.no_grad(), torch.inference_mode():
             x = self.preprocess(frame)
+            if self.cache_features:           # the trunk runs on the newest frame only
+                x = self.model.encode(x[None])[0]
             if not self._buffer:
                 self._buffer.extend([x] * self.seq_len)
             else:
                 self._buffer.append(x)
-            u = float(self.model(torch.stack(tuple(self._buffer))[None]).reshape(-1)[0])
+            batch = torch.stack(tuple(self._buffer))[None]
+            out = self.model.forward_features(batch) if self.cache_features else self.model(batch)
+            u = float(out.reshape(-1)[0])
         if self.saturation is not None:
             u = float(np.clip(u, -self.saturation, self.saturation))
         self.timings_ms.append((time.perf_counter() - t0) * 1e3)

@@ -26,7 +26,7 @@ from lib.io import atomic_write
 
 DIRECTIONS = ("ccw", "cw")
 """Both driving directions on a track."""
-CACHE_STATS = {"grids_run": 0, "grids_cached": 0}
+CACHE_STATS = {"runs_run": 0, "runs_cached": 0}
 """How many closed-loop grids this process ran and read from the cache (for run-time notes)."""
 SUMMARY_KEYS = ("laps_completed", "off_track", "mean_abs_cte_m", "rms_cte_m", "max_abs_cte_m",
                 "mean_abs_dsteer", "steer_jerk", "sim_time_s", "wall_time_s", "frames")
@@ -128,6 +128,13 @@ def _spec_key(spec) -> str:
     return json.dumps(spec, sort_keys=True)
 
 
+def delay_steps(latency_ms: float, actuation_ms: float) -> int:
+    """Physics steps between a frame and its command reaching the servo: what a delay decides."""
+    from lib.sim.car import PHYSICS_HZ
+
+    return int(round((latency_ms + actuation_ms) / 1000.0 * PHYSICS_HZ))
+
+
 def closed_loop_grid(spec, label: str, conds: list[Condition] | None = None,
                      profile: Profile | None = None, track: str = "paper",
                      laps: int | None = None, latency_ms: float = config.PD_LATENCY_MS,
@@ -136,46 +143,50 @@ def closed_loop_grid(spec, label: str, conds: list[Condition] | None = None,
     """Run ``spec`` over a grid of conditions (default: the profile's), in parallel processes.
 
     Returns one row per condition (see :func:`run_condition`) with ``controller = label``.
-    Results are cached in ``runs/closed_loop/<label>-<profile>.json`` (label made file-safe) under a key of everything
-    that decides them, so a second call (or another notebook) reads them back.
+    Each run is cached in ``runs/closed_loop/<label>-<profile>.json`` (label made file-safe)
+    under a key of everything that decides it (spec and checkpoint hash, condition, track,
+    laps, the delay in physics steps, seed, simulator/policy code), so a later call — another
+    notebook, or a grid with more conditions — runs only what is missing.
     """
     from lib.progress import tqdm
 
     profile = profile or get_profile()
     conds = conds if conds is not None else conditions(profile)
     laps = profile.laps if laps is None else laps
-    key = hashlib.sha1(json.dumps(
-        [_spec_key(spec), [asdict(c) for c in conds], track, laps, latency_ms, actuation_ms,
-         profile.seed, _code_version(CLOSED_LOOP_CODE)], sort_keys=True).encode()).hexdigest()[:16]
+    common = [_spec_key(spec), track, laps, delay_steps(latency_ms, actuation_ms), profile.seed,
+              _code_version(CLOSED_LOOP_CODE)]
+    keys = [hashlib.sha1(json.dumps([*common, asdict(c)], sort_keys=True).encode()).hexdigest()[:16]
+            for c in conds]
     cache_path = _grid_path(label, profile)
+    stored = {}
     if cache and cache_path.exists():
         try:
-            stored = json.loads(cache_path.read_text())
-        except (OSError, ValueError):  # a damaged cache is a miss
+            stored = json.loads(cache_path.read_text()).get("runs", {})
+        except (OSError, ValueError, AttributeError):  # a damaged cache is a miss
             stored = {}
-        if stored.get("key") == key:
-            CACHE_STATS["grids_cached"] += 1
-            return stored["rows"]
-    CACHE_STATS["grids_run"] += 1
-    jobs = [(spec, c, track, laps, latency_ms, actuation_ms, profile.seed) for c in conds]
-    rows: list[dict] = []
-    bar = tqdm(total=len(jobs), desc=f"closed loop: {label}", disable=not progress)
+    todo = [(k, c) for k, c in zip(keys, conds) if k not in stored]
+    CACHE_STATS["runs_cached"] += len(conds) - len(todo)
+    CACHE_STATS["runs_run"] += len(todo)
+    jobs = [(spec, c, track, laps, latency_ms, actuation_ms, profile.seed) for _, c in todo]
+    new: list[dict] = []
+    bar = tqdm(total=len(jobs), desc=f"closed loop: {label}", disable=not progress or not jobs)
     if workers > 1 and len(jobs) > 1:
         with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
             for row in pool.map(_run_star, jobs):
-                rows.append(row)
+                new.append(row)
                 bar.update()
     else:
         for job in jobs:
-            rows.append(_run_star(job))
+            new.append(_run_star(job))
             bar.update()
     bar.close()
-    for row in rows:
+    for (k, _), row in zip(todo, new):
         row["controller"] = label
         row["latency_ms"] = latency_ms
-    if cache:
-        atomic_write(cache_path, json.dumps({"key": key, "rows": rows}, indent=1))
-    return rows
+        stored[k] = row
+    if cache and todo:
+        atomic_write(cache_path, json.dumps({"runs": stored}, indent=1))
+    return [dict(stored[k], controller=label) for k in keys]
 
 
 def _grid_path(label: str, profile: Profile) -> Path:
@@ -185,10 +196,10 @@ def _grid_path(label: str, profile: Profile) -> Path:
 
 
 def load_grid(label: str, profile: Profile | None = None) -> list[dict] | None:
-    """The cached rows of a grid run by an earlier notebook, or None."""
+    """Every cached run of ``label`` (from any notebook), or None."""
     profile = profile or get_profile()
     path = _grid_path(label, profile)
-    return json.loads(path.read_text())["rows"] if path.exists() else None
+    return list(json.loads(path.read_text())["runs"].values()) if path.exists() else None
 
 
 def aggregate(rows: list[dict], by=("controller", "speed")) -> list[dict]:
@@ -302,12 +313,16 @@ def record_set(spec: RecordSpec, folder: Path, track: str = "paper",
         controller = build_controller(spec.controller, trk, seed, speed)
         path = folder / f"{spec.name}_{run:02d}"
         remaining = spec.frames - total
+        # the recorder pairs each image with the latest command stamped at or before it: with a
+        # latency the first image of a run has none, so ask for one step more
+        unpaired = 1 if latency > 0 else 0
         result = run_closed_loop(controller, track=trk, speed=speed, laps=10_000,
                                  start=(spec.start + 0.37 * run) % 1.0, direction=spec.direction,
                                  lighting="constant", seed=seed, latency_ms=latency,
                                  actuation_ms=config.ACTUATION_MS, record=path,
-                                 max_time_s=remaining * config.DT, record_compressed=True)
-        total += int(result.summary["frames"])
+                                 max_time_s=(remaining - 1 + unpaired) * config.DT,
+                                 record_compressed=True)
+        total += int(result.summary["frames"]) - unpaired
         bags.append(path)
         run += 1
     return bags
@@ -343,14 +358,6 @@ def ensure_datasets(profile: Profile | None = None, track: str = "paper",
     atomic_write(manifest, json.dumps({"spec": want, "sets": {
         k: [str(p.relative_to(root)) for p in v] for k, v in sets.items()}}, indent=1))
     return sets
-
-
-def load_logs(paths: list[Path], cameras=("left", "right")) -> list:
-    """Read bags as DriveLogs with the given ZED lenses (one log per bag)."""
-    from lib.data import read_drive_log
-
-    topics = [{"left": config.TOPIC_LEFT, "right": config.TOPIC_RIGHT}[c] for c in cameras]
-    return [read_drive_log(p, image_topic=topics if len(topics) > 1 else topics[0]) for p in paths]
 
 
 def dataset_table(sets: dict[str, list]) -> list[dict]:
@@ -412,7 +419,7 @@ def run_time_note(t0: float, profile: Profile) -> str:
     from lib.zoo import STATS
 
     minutes = (time.perf_counter() - t0) / 60
-    return (f"notebook run time: {minutes:.1f} min (profile {profile.name}); closed-loop grids: "
-            f"{CACHE_STATS['grids_run']} run now, {CACHE_STATS['grids_cached']} read from cache; "
+    return (f"notebook run time: {minutes:.1f} min (profile {profile.name}); closed-loop runs: "
+            f"{CACHE_STATS['runs_run']} run now, {CACHE_STATS['runs_cached']} read from cache; "
             f"models: {STATS['trained']} trained now, {STATS['loaded']} loaded from runs/ "
             "(a fresh clone computes everything)")

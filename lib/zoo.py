@@ -94,11 +94,11 @@ def recipe(key: str) -> Recipe:
 def training_data(r: Recipe, profile: Profile, real_root: Path | None = None) -> list:
     """The training logs (sim DriveLogs) or folders (real paths) of a recipe."""
     if r.data == "sim":
-        from lib.experiments import ensure_datasets, load_logs
+        from lib.evaluate import load_logs
+        from lib.experiments import ensure_datasets
 
         sets = ensure_datasets(profile)
-        lenses = ("left", "right") if r.camera == "both" else (r.camera,)
-        return [log for name in r.sets for log in load_logs(sets[name], cameras=lenses)]
+        return load_logs([p for name in r.sets for p in sets[name]], r.camera)
     root = real_root or config.real_data_root()
     if root is None:
         raise ConfigError("this model trains on the real data: set RACECAR_REAL_DATA")
@@ -122,9 +122,9 @@ def ensure(key: str, profile: Profile | None = None, real_root: Path | None = No
 def sim_test_logs(profile: Profile | None = None, camera: str = "left") -> list:
     """The simulated test set (notebook 01's separate PD run) with the lenses ``camera`` asks for."""
     from lib.data.dataset import check_separate
-    from lib.experiments import ensure_datasets, load_logs
+    from lib.evaluate import load_logs
+    from lib.experiments import ensure_datasets
 
     sets = ensure_datasets(profile or get_profile())
     check_separate(sets["pd_test"], [p for name in _ENRICHED_SIM for p in sets[name]])
-    lenses = ("left", "right") if camera == "both" else (camera,)
-    return load_logs(sets["pd_test"], cameras=lenses)
+    return load_logs(sets["pd_test"], camera)

@@ -171,6 +171,22 @@ def test_fit_evaluate_and_policy_with_a_real_model(lstm_checkpoint, capsys):
         ModelPolicy.from_checkpoint(out, expect_model="cnn")
 
 
+def test_policy_feature_cache_equals_offline_predictions(lstm_checkpoint):
+    """The policy buffers trunk features (one trunk pass per call) yet predicts what predict() does."""
+    out, logs, _ = lstm_checkpoint
+    model, ckpt = load_checkpoint(out)
+    pre = ckpt["preprocess"]
+    policy = ModelPolicy.from_checkpoint(out)
+    assert policy.cache_features
+    live = np.asarray([policy(f) for f in logs[0].images[:12]])
+    fs = build_frameset(logs[:1], (66, 200), 3)
+    offline = predict(model, fs, np.float32(pre["mean"]), np.float32(pre["std"]), progress=False)
+    offline = np.clip(offline, -config.STEER_LIMIT, config.STEER_LIMIT)
+    # live call k (k >= 2) sees frames k-2, k-1, k: offline sample k-2
+    np.testing.assert_allclose(live[2:], offline[:10], atol=1e-5)
+    assert np.abs(live[2:]).max() > 0      # a model that answers something
+
+
 def test_cli_evaluate_and_bad_input(lstm_checkpoint, tmp_path, capsys):
     out, logs, _ = lstm_checkpoint
     from lib.data import DriveLogWriter

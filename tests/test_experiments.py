@@ -12,10 +12,11 @@ import pytest
 import torch
 
 from lib import config, experiments
+from lib.evaluate import load_logs
 from lib.checkpoint import save_checkpoint
 from lib.data import DriveLog
 from lib.experiments import (SUMMARY_KEYS, Condition, RecordSpec, aggregate, closed_loop_grid,
-                             conditions, dataset_table, first_failure, load_grid, load_logs,
+                             conditions, dataset_table, first_failure, load_grid,
                              record_set, record_specs)
 from lib.models import build_model
 
@@ -132,7 +133,7 @@ def test_closed_loop_grid_runs_then_reads_its_cache(tmp_path, monkeypatch):
     assert r["laps_completed"] == 1 and r["ended"] == "laps" and r["off_track"] == 0
     assert r["frames"] > 0 and 0 < r["mean_abs_cte_m"] <= r["max_abs_cte_m"]
     cache = tmp_path / "closed_loop" / "Human-smoke.json"
-    assert cache.exists() and json.loads(cache.read_text())["rows"] == rows
+    assert cache.exists() and list(json.loads(cache.read_text())["runs"].values()) == rows
     assert not list(cache.parent.glob(".*.tmp"))
 
     # the same call again: read back, nothing is run
@@ -142,6 +143,8 @@ def test_closed_loop_grid_runs_then_reads_its_cache(tmp_path, monkeypatch):
     assert load_grid("Human", SMOKE) == rows
     assert load_grid("Nobody", SMOKE) is None
 
+    # a latency within the same physics step gives the same run: read back
+    assert closed_loop_grid("manual", "Human", **{**kw, "latency_ms": config.PD_LATENCY_MS + 1.0}) == rows
     # anything that decides the result misses the cache
     for change in ({"laps": 2}, {"latency_ms": 50.0}, {"track": "paper"},
                    {"conds": [dataclasses.replace(FAST, start=0.5)]},
@@ -153,7 +156,20 @@ def test_closed_loop_grid_runs_then_reads_its_cache(tmp_path, monkeypatch):
     with pytest.raises(AssertionError, match="ran again"):
         closed_loop_grid("manual", "Human", **{**kw, "cache": False})
     # the cache file survived the misses (they raised before writing)
-    assert json.loads(cache.read_text())["rows"] == rows
+    assert list(json.loads(cache.read_text())["runs"].values()) == rows
+
+
+def test_closed_loop_grid_runs_only_missing_conditions(tmp_path, monkeypatch):
+    monkeypatch.setattr(experiments, "RUNS_DIR", tmp_path)
+    kw = dict(profile=SMOKE, track="oval", laps=1, workers=1, progress=False)
+    first = closed_loop_grid("manual", "Human", conds=[FAST], **kw)
+    calls = []
+    real = experiments._run_star
+    monkeypatch.setattr(experiments, "_run_star", lambda job: calls.append(job[1]) or real(job))
+    other = dataclasses.replace(FAST, start=0.5)
+    both = closed_loop_grid("manual", "Human", conds=[FAST, other], **kw)
+    assert calls == [other] and both[0] == first[0] and both[1]["start"] == 0.5
+    assert len(load_grid("Human", SMOKE)) == 2
 
 
 def test_gain_sweep_grid(monkeypatch):
@@ -193,13 +209,20 @@ def test_record_set_writes_readable_bags(tmp_path):
     assert bags == [tmp_path / "tiny" / "tiny_00"] and bags[0].exists()
     (log,) = load_logs(bags)
     for cam in ("left", "right"):
-        assert np.sum(log.camera == cam) >= 15
+        assert np.sum(log.camera == cam) == 15      # exactly the frames asked
     assert log.images.shape[1:] == (config.FRAME_H, config.FRAME_W, 3)
     assert np.all(np.isfinite(log.steering)) and np.all(np.abs(log.steering) <= config.STEER_LIMIT)
-    (left,) = load_logs(bags, cameras=("left",))
+    (left,) = load_logs(bags, camera="left")
     assert set(left.camera) == {"left"} and len(left) == np.sum(log.camera == "left")
     table = dataset_table({"tiny": [log]})
-    assert table[0]["frames_left"] == table[0]["frames_right"] >= 15
+    assert table[0]["frames_left"] == table[0]["frames_right"] == 15
+
+
+def test_record_set_pd_gives_exact_frames(tmp_path):
+    """With the PD's latency the first image of a run has no command yet: still exactly 12 pairs."""
+    bags = record_set(RecordSpec("pd", "pd", 12, "ccw", 0.0, 3), tmp_path / "pd", track="oval")
+    (log,) = load_logs(bags)
+    assert np.sum(log.camera == "left") == np.sum(log.camera == "right") == 12
 
 
 def test_ensure_datasets_records_once(tmp_path, monkeypatch):
@@ -223,7 +246,7 @@ def test_ensure_datasets_records_once(tmp_path, monkeypatch):
     for name, paths in sets.items():
         assert paths and all(p.exists() and p.parent == root / name for p in paths)
         (log,) = load_logs(paths[:1])
-        assert np.sum(log.camera == "left") >= 10 and np.sum(log.camera == "right") >= 10
+        assert np.sum(log.camera == "left") == 10 and np.sum(log.camera == "right") == 10
 
     # second call: read from the manifest, nothing recorded
     monkeypatch.setattr(experiments, "record_set", boom)
@@ -236,7 +259,7 @@ def test_ensure_datasets_records_once(tmp_path, monkeypatch):
     sets2 = experiments.ensure_datasets(bigger, track="oval")
     assert calls == ["pd_train", "pd_test", "human_ccw", "human_cw"]
     (log,) = load_logs(sets2["human_cw"][:1])
-    assert np.sum(log.camera == "left") >= 12
+    assert np.sum(log.camera == "left") == 12
     assert json.loads((root / "manifest.json").read_text())["spec"]["specs"][3]["frames"] == 12
     calls.clear()
     experiments.ensure_datasets(bigger, track="oval")

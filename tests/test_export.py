@@ -1,15 +1,14 @@
-"""lib.models.export: TorchScript export of every model matches eager mode; ONNX says why it cannot."""
+"""lib.models.export: TorchScript and ONNX exports of every model match eager mode."""
 from __future__ import annotations
-
-import importlib.util
 
 import pytest
 import torch
 
 from lib import config
-from lib.errors import CheckpointError, ConfigError
+from lib.errors import CheckpointError
 from lib.models import build_model
-from lib.models.export import check_export, export_onnx, export_torchscript, load_torchscript
+from lib.models.export import (check_export, check_onnx, export_onnx, export_torchscript,
+                               load_torchscript, onnx_session)
 
 CASES = [
     ("cnn", {"input_hw": [32, 32]}),
@@ -62,9 +61,27 @@ def test_load_torchscript_refuses_junk(tmp_path):
         load_torchscript(tmp_path / "missing.pt")
 
 
-@pytest.mark.skipif(importlib.util.find_spec("onnx") is not None, reason="onnx is installed here")
-def test_onnx_reports_why_it_is_unavailable(tmp_path):
-    model = build_model("cnn_lstm", input_hw=[64, 64])
-    with pytest.raises(ConfigError, match="ONNX not available here because"):
-        export_onnx(model, example(model), tmp_path / "m.onnx")
-    assert not list(tmp_path.iterdir())
+@pytest.mark.parametrize("name, cfg", CASES)
+def test_onnx_matches_eager(tmp_path, name, cfg):
+    torch.manual_seed(0)
+    model = build_model(name, **cfg)
+    x = example(model)
+    path = export_onnx(model, x, tmp_path / f"{name}.onnx")
+    assert path.is_file() and not list(tmp_path.glob(".*tmp"))
+    assert check_onnx(model, path, x, atol=1e-5) <= 1e-5
+    assert check_onnx(model, path, example(model, batch=3, seed=1), atol=1e-5) <= 1e-5  # any batch
+
+
+def test_check_onnx_notices_a_different_model_and_refuses_junk(tmp_path):
+    torch.manual_seed(0)
+    model = build_model("cnn_node", input_hw=[24, 64], method="rk4")
+    x = example(model)
+    path = export_onnx(model, x, tmp_path / "m.onnx")
+    with torch.no_grad():
+        model.head[-1].bias += 0.1
+    with pytest.raises(CheckpointError, match="differs from the eager model"):
+        check_onnx(model, path, x)
+    junk = tmp_path / "junk.onnx"
+    junk.write_bytes(b"nope")
+    with pytest.raises(CheckpointError, match="junk.onnx"):
+        onnx_session(junk)

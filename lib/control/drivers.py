@@ -75,6 +75,8 @@ class HumanDriver:
 
     def __call__(self, obs) -> float:
         """Steering for an Observation (uses obs.t, obs.state x, y, yaw, v, direction), rad."""
+        from lib.sim.world import pursuit_angle
+
         st, t = obs.state, float(obs.t)
         dt = config.DT if self.t_prev is None or t <= self.t_prev else t - self.t_prev
         self.t_prev = t
@@ -93,9 +95,7 @@ class HumanDriver:
         self.offset_target = self._drift_offset(t)
         tx = px - math.sin(h) * self.offset_target
         ty = py + math.cos(h) * self.offset_target
-        alpha = math.atan2(ty - y, tx - x) - yaw
-        dist = max(math.hypot(tx - x, ty - y), 1e-6)
-        delta = math.atan2(2.0 * config.WHEELBASE * math.sin(alpha), dist)
+        delta = pursuit_angle(x, y, yaw, tx, ty)
         a = math.exp(-dt / self.noise_tau)
         self.ou = a * self.ou + self.noise * math.sqrt(1 - a * a) * self.rng.standard_normal()
         return float(min(max(delta + self.ou, -config.STEER_LIMIT), config.STEER_LIMIT))

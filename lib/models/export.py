@@ -7,10 +7,11 @@ check. ``torch.jit`` is deprecated in torch 2.13 (in favour of ``torch.export``)
 works; its deprecation and tracer warnings are silenced here (the tracer warns about shape
 checks and the solver's grid comparisons, which are constant by construction).
 
-ONNX: not available here, because the ``onnx`` package is not installed. torch's TorchScript
-ONNX exporter traces the model but needs ``onnx`` to serialise the graph ("Module onnx is not
-installed!"), and the default torch.export-based exporter needs ``onnxscript`` too.
-:func:`export_onnx` tries and raises a ConfigError saying so.
+ONNX: :func:`export_onnx` uses torch's TorchScript-based exporter (``dynamo=False``; the
+torch.export-based default would need ``onnxscript`` too). The fixed-step ODE solvers unroll
+into plain MatMul/Elu/Add nodes, so CNN-NODE exports like the others; :func:`check_onnx` runs
+the file on onnxruntime's CPU provider and compares it with eager mode. The batch axis is
+dynamic; T, H and W are those of the example.
 """
 from __future__ import annotations
 
@@ -96,14 +97,46 @@ def check_export(model: torch.nn.Module, exported, example: torch.Tensor, atol: 
 
 
 def export_onnx(model: torch.nn.Module, example: torch.Tensor, path) -> Path:
-    """ONNX export with torch's TorchScript exporter (atomic); ConfigError when ``onnx`` is missing."""
+    """Export ``model`` (eval mode) to ONNX at ``path`` (atomic); input ``x`` (B, T, 3, H, W), output (B,)."""
     try:
         import onnx  # noqa: F401  (torch.onnx needs it to write the file)
     except ImportError:
         raise ConfigError("ONNX not available here because the 'onnx' package is not installed "
                           "(torch.onnx needs it to serialise the graph); use export_torchscript") from None
     path = Path(path)
-    with atomic_path(path, ".onnx") as tmp, _quiet_eval(model):
-        torch.onnx.export(model, (example,), str(tmp), dynamo=False,
-                          input_names=["x"], output_names=["steering"])
+    with atomic_path(path, ".onnx") as tmp, _quiet_eval(model), warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)     # the LSTM's batch-first note
+        torch.onnx.export(model, (example,), str(tmp), dynamo=False, input_names=["x"],
+                          output_names=["steering"], dynamic_axes={"x": {0: "batch"},
+                                                                   "steering": {0: "batch"}})
     return path
+
+
+def onnx_session(path):
+    """An onnxruntime CPU session (1 intra-op thread) for the ONNX file at ``path``."""
+    try:
+        import onnxruntime as ort
+    except ImportError:
+        raise ConfigError("onnxruntime is not installed: cannot run ONNX files here") from None
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such ONNX file")
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = opts.inter_op_num_threads = 1
+    try:
+        return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+    except Exception as exc:  # onnxruntime raises its own Fail / InvalidProtobuf types
+        first = (str(exc).splitlines() or [type(exc).__name__])[0][:120]
+        raise CheckpointError(f"{path}: not a valid ONNX model ({first})") from None
+
+
+def check_onnx(model: torch.nn.Module, path, example: torch.Tensor, atol: float = 1e-5) -> float:
+    """Max |eager - onnxruntime| on ``example``; CheckpointError when it exceeds ``atol``."""
+    session = onnx_session(path)
+    with _quiet_eval(model):
+        eager = model(example).numpy().reshape(-1)
+    out = session.run(None, {"x": example.numpy()})[0].reshape(-1)
+    diff = float(abs(eager - out).max())
+    if not diff <= atol:
+        raise CheckpointError(f"{path}: differs from the eager model by {diff:.3g} > {atol:g}")
+    return diff

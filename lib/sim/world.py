@@ -90,6 +90,12 @@ def driving_sign(track, direction: str) -> int:
     return int(track.orientation) * (1 if direction == "ccw" else -1)
 
 
+def pursuit_angle(x: float, y: float, yaw: float, tx: float, ty: float) -> float:
+    """The pure-pursuit steering angle (rad) from the rear-axle pose (x, y, yaw) to the target (tx, ty)."""
+    alpha = math.atan2(ty - y, tx - x) - yaw
+    return math.atan2(2.0 * config.WHEELBASE * math.sin(alpha), max(math.hypot(tx - x, ty - y), 1e-6))
+
+
 def pure_pursuit(track, lookahead: float = 0.4, lookahead_time: float = 0.3):
     """A privileged pure-pursuit expert on obs.state (renders nothing): obs -> steering, rad."""
 
@@ -97,9 +103,7 @@ def pure_pursuit(track, lookahead: float = 0.4, lookahead_time: float = 0.3):
         st = obs.state
         ld = lookahead + lookahead_time * abs(st.v)
         tx, ty = track.point((st.s + st.direction * ld) % track.length)
-        dx, dy = tx - st.x, ty - st.y
-        alpha = math.atan2(dy, dx) - st.yaw
-        return math.atan2(2 * config.WHEELBASE * math.sin(alpha), math.hypot(dx, dy))
+        return pursuit_angle(st.x, st.y, st.yaw, tx, ty)
 
     control.cameras = ()
     return control
@@ -197,7 +201,7 @@ def run_closed_loop(controller, track="paper", speed: float = config.SPEED_LOW, 
     laps = int(laps)
     if max_time_s is None:
         max_time_s = 1.6 * laps * track.length / speed + 5.0
-    _check(max_time_s > 0, f"max_time_s {max_time_s}: must be > 0")
+    _check(max_time_s >= 0, f"max_time_s {max_time_s}: must be >= 0 (0 = one frame)")
     params = dict(track=track.name, speed=speed, laps=laps, start=start, direction=direction,
                   lateral=lateral, heading=heading, lighting=lighting, seed=seed,
                   latency_ms=latency_ms, actuation_ms=actuation_ms, resets=resets,
@@ -217,7 +221,9 @@ def run_closed_loop(controller, track="paper", speed: float = config.SPEED_LOW, 
         cam = camera or camera_for(track)
         light = (Lighting.sample(config.make_rng(seed, "lighting")) if lighting == "varied"
                  else Lighting.constant())
-        noise_rng = config.make_rng(seed, "frame-noise")
+        # one noise stream per lens and one for kept animation frames: recording both lenses or
+        # keeping frames never shifts what the controller's lens sees
+        noise_rng = {l: config.make_rng(seed, "frame-noise", l) for l in (*LENSES, "kept")}
 
     run = _Run(track, sign, speed)
     run.place(start * track.length, lateral, heading)
@@ -248,12 +254,13 @@ def run_closed_loop(controller, track="paper", speed: float = config.SPEED_LOW, 
         for k in range(n_max):
             t = k * config.DT
             st = run.observe()
-            imgs = {l: cam.render(st.x, st.y, st.yaw, lens=l, lighting=light, rng=noise_rng)
+            imgs = {l: cam.render(st.x, st.y, st.yaw, lens=l, lighting=light, rng=noise_rng[l])
                     for l in lenses}
             if keep_frames and k % keep_frames == 0:
                 img = imgs.get("left")
                 if img is None:
-                    img = cam.render(st.x, st.y, st.yaw, lens="left", lighting=light, rng=noise_rng)
+                    img = cam.render(st.x, st.y, st.yaw, lens="left", lighting=light,
+                                     rng=noise_rng["kept"])
                 kept.append(cv2.resize(img, KEEP_FRAME_HW[::-1], interpolation=cv2.INTER_AREA))
                 kept_idx.append(k)
             if writer is not None:            # frames as captured, before the controller sees them
