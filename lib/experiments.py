@@ -423,3 +423,77 @@ def run_time_note(t0: float, profile: Profile) -> str:
             f"{CACHE_STATS['runs_run']} run now, {CACHE_STATS['runs_cached']} read from cache; "
             f"models: {STATS['trained']} trained now, {STATS['loaded']} loaded from runs/ "
             "(a fresh clone computes everything)")
+
+
+def _median_ms(fn, n: int, warmup: int = 5) -> float:
+    """Median wall time of ``fn()`` over ``n`` calls after ``warmup`` calls, ms."""
+    import time
+
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - t0) * 1e3)
+    return float(np.median(times))
+
+
+def export_timings(checkpoint, folder: Path, n: int = 50, threads: int = 1,
+                   atol: float = 1e-5) -> dict:
+    """Export a checkpoint to TorchScript and ONNX in ``folder``, check both against eager mode
+    (max |difference| <= ``atol`` on 4 random inputs, else CheckpointError), and time one
+    forward pass on (1, T, 3, H, W) of each — eager, TorchScript, onnxruntime — in ms on
+    ``threads`` thread(s): the full input, every frame through the trunk (the policy's feature
+    cache is timed by :func:`policy_latency_ms`)."""
+    import torch
+
+    from lib.checkpoint import load_checkpoint
+    from lib.models.export import (check_export, check_onnx, export_onnx, export_torchscript,
+                                   load_torchscript, onnx_session)
+
+    folder = Path(folder)
+    model, ckpt = load_checkpoint(checkpoint)
+    model.eval()
+    pre = ckpt["preprocess"]
+    x = torch.randn(4, int(pre["seq_len"]), 3, *pre["input_hw"],
+                    generator=config.torch_generator(0, "export-check"))
+    one = x[:1]
+    stem = Path(checkpoint).stem
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        ts_path = export_torchscript(model, one, folder / f"{stem}.torchscript.pt")
+        ts_diff = check_export(model, ts_path, x, atol)
+        onnx_path = export_onnx(model, one, folder / f"{stem}.onnx")
+        onnx_diff = check_onnx(model, onnx_path, x, atol)
+        ts, _ = load_torchscript(ts_path)
+        session = onnx_session(onnx_path)
+        feed = {"x": one.numpy()}
+        with torch.inference_mode():
+            eager_ms = _median_ms(lambda: model(one), n)
+            ts_ms = _median_ms(lambda: ts(one), n)
+        onnx_ms = _median_ms(lambda: session.run(None, feed), n)
+    finally:
+        torch.set_num_threads(before)
+    return {"checkpoint": Path(checkpoint).name, "eager_ms": eager_ms, "torchscript_ms": ts_ms,
+            "onnx_ms": onnx_ms, "torchscript_max_diff": ts_diff, "onnx_max_diff": onnx_diff,
+            "budget_ms": 1000 * config.DT, "threads": threads}
+
+
+def compare_controllers(specs: dict, conds: list[Condition], profile: Profile | None = None,
+                        **grid_kw) -> list[dict]:
+    """Closed-loop grid rows of several controllers: {label: "pd" | checkpoint path}.
+
+    Checkpoints drive as ``model:<path>`` with their measured 1-thread policy latency; the PD
+    with config.PD_LATENCY_MS. Runs cached by earlier notebooks under the same label are reused.
+    """
+    rows = []
+    for label, spec in specs.items():
+        if isinstance(spec, (str, Path)) and str(spec).endswith(".pt"):
+            lat = round(policy_latency_ms(spec)["mean_ms"], 1)
+            spec = f"model:{spec}"
+        else:
+            lat = config.PD_LATENCY_MS
+        rows += closed_loop_grid(spec, label, conds, profile, latency_ms=lat, **grid_kw)
+    return rows

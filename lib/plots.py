@@ -131,3 +131,83 @@ def augmentation_examples(frame: np.ndarray, size_hw, delta: int = config.BRIGHT
     titles = ["640x360 frame", "rows 180:360 → 224x224", f"model input {size_hw[0]}x{size_hw[1]}",
               f"brighter (+{delta})", f"darker (−{delta})"]
     return image_grid(images, titles, ncols=5, size=3.0)
+
+
+def solver_example(times, exact, trajectories: dict, error_rows: dict, dt: float = config.DT):
+    """Left: one component of an ODE solution, exact and per solver at step ``dt``; right: error
+    against step size for each example (log-log), one frame interval marked.
+
+    ``exact`` (K,) and ``trajectories`` {method: (K,)} are sampled at ``times`` (s);
+    ``error_rows`` {example name: rows of lib.odes.solver_errors}.
+    """
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4.2))
+    ax1.plot(times, exact, color="k", lw=2, label="exact")
+    for (method, h), style in zip(trajectories.items(), ("o--", "s-")):
+        ax1.plot(times, h, style, ms=4, label=f"{method}, step {dt * 1000:.0f} ms")
+    ax1.set_xlabel("time (s)")
+    ax1.set_ylabel("h₁ (state component)")
+    ax1.set_title("damped rotation dh/dt = A h")
+    ax1.legend(fontsize=8)
+    ax1.grid(alpha=0.3)
+    for (name, rows), marker in zip(error_rows.items(), ("o", "^", "s")):
+        for method, style in (("euler", "--"), ("rk4", "-")):
+            r = [row for row in rows if row["method"] == method]
+            ax2.loglog([row["step_size_s"] for row in r], [max(row["relative_error"], 1e-16) for row in r],
+                       style, marker=marker, label=f"{name}, {method}")
+    ax2.axvline(dt, color="grey", lw=1, ls=":")
+    ax2.text(dt, ax2.get_ylim()[0], " one frame\n interval", fontsize=8, va="bottom")
+    ax2.set_xlabel("step size (s)")
+    ax2.set_ylabel("error at t = 0.04 s / |h(0.04) − h(0)|")
+    ax2.set_title("error over one frame interval")
+    ax2.legend(fontsize=7)
+    ax2.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    return fig
+
+
+def closed_loop_summary(rows: list[dict], order: list[str] | None = None):
+    """Bars per controller and speed: share of runs completing every lap, and mean |CTE| (cm).
+
+    ``rows`` are lib.experiments.aggregate rows grouped by ("controller", "speed").
+    """
+    order = order or list(dict.fromkeys(r["controller"] for r in rows))
+    speeds = sorted({r["speed"] for r in rows})
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+    width = 0.8 / max(len(speeds), 1)
+    x = np.arange(len(order))
+    for i, v in enumerate(speeds):
+        by = {r["controller"]: r for r in rows if r["speed"] == v}
+        full = [100 * by[c]["full_runs"] / by[c]["runs"] if c in by else np.nan for c in order]
+        cte = [100 * by[c]["mean_abs_cte_m"] if c in by else np.nan for c in order]
+        axes[0].bar(x + (i - (len(speeds) - 1) / 2) * width, full, width, label=f"{v:g} m/s")
+        axes[1].bar(x + (i - (len(speeds) - 1) / 2) * width, cte, width, label=f"{v:g} m/s")
+    for ax, ylabel in zip(axes, ("runs completing every lap (%)", "mean |CTE| (cm)")):
+        ax.set_xticks(x, order, rotation=15)
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3, axis="y")
+        ax.legend(fontsize=8)
+    axes[0].set_ylim(0, 105)
+    axes[1].set_title("mean |CTE| over the driven part of each run")
+    fig.tight_layout()
+    return fig
+
+
+def mse_vs_closed_loop(points: list[dict]):
+    """Each model's test MSE (rad², log x) against its closed-loop success (%) and mean |CTE| (cm).
+
+    ``points``: dicts with model, mse_rad2, full_runs_%, mean_abs_cte_m.
+    """
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+    for p in points:
+        for ax, y in zip(axes, (p["full_runs_%"], 100 * p["mean_abs_cte_m"])):
+            ax.scatter(p["mse_rad2"], y, s=40)
+            ax.annotate(p["model"], (p["mse_rad2"], y), textcoords="offset points", xytext=(5, 4),
+                        fontsize=8)
+    for ax, ylabel in zip(axes, ("runs completing every lap (%)", "mean |CTE| (cm)")):
+        ax.set_xscale("log")
+        ax.set_xlabel("simulated test MSE (rad²)")
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3, which="both")
+    axes[0].set_ylim(-5, 105)
+    fig.tight_layout()
+    return fig

@@ -103,19 +103,53 @@ def result_rows(results: dict, model: str, paper_mse: float | None = None) -> li
 
 def reference_rows(root: Path, profile: config.Profile, seq_len: int = 1) -> list[dict]:
     """The constant (training mean) and previous-true-label reference points on the real test set."""
-    from lib.data.dataset import build_frameset
-    from lib.evaluate import constant_baseline, load_logs, previous_label_baseline, sample_labels
+    from lib.evaluate import load_logs
 
     paths = real_paths(root)
     cap = profile.real_max_frames
+    return logs_reference_rows(load_logs(paths["train"], "both", False, cap),
+                               load_logs([paths["test"]], "both", False, cap), seq_len)
+
+
+def logs_reference_rows(train_logs: list, test_logs: list, seq_len: int = 1,
+                        data: str = "test, both lenses") -> list[dict]:
+    """Constant (training mean) and previous-true-label rows from training and test DriveLogs."""
+    from lib.data.dataset import build_frameset
+    from lib.evaluate import constant_baseline, previous_label_baseline, sample_labels
+
     hw = (8, 8)  # only the labels matter here
-    train = build_frameset(load_logs(paths["train"], "both", False, cap), hw, seq_len=seq_len)
-    test = build_frameset(load_logs([paths["test"]], "both", False, cap), hw, seq_len=seq_len)
+    train = build_frameset(train_logs, hw, seq_len=seq_len)
+    test = build_frameset(test_logs, hw, seq_len=seq_len)
     const = constant_baseline(sample_labels(train), sample_labels(test))
     prev = previous_label_baseline(test)
-    return [{"model": "constant (training mean)", "data": "test, both lenses", "mse_rad2": const["mse"],
-             "rmse_deg": const["rmse_deg"], "within_5deg_%": const["within_5deg"], "n": const["n"],
-             "paper_mse_rad2": ""},
-            {"model": "previous true label (oracle)", "data": "test, both lenses",
-             "mse_rad2": prev["mse"], "rmse_deg": prev["rmse_deg"],
-             "within_5deg_%": prev["within_5deg"], "n": prev["n"], "paper_mse_rad2": ""}]
+    return [{"model": name, "data": data, "mse_rad2": m["mse"], "rmse_deg": m["rmse_deg"],
+             "within_5deg_%": m["within_5deg"], "n": m["n"], "paper_mse_rad2": ""}
+            for name, m in (("constant (training mean)", const),
+                            ("previous true label (oracle)", prev))]
+
+
+def table_one(entries: list[tuple], data, key: str, camera: str = "both",
+              data_name: str = "test, both lenses", max_frames: int = 0) -> list[dict]:
+    """Rows of Table I: every entry ``(row name, checkpoint path, paper MSE or None)`` scored on
+    ``data`` (paths or DriveLogs) from its checkpoint (cached under ``key``, see
+    :func:`evaluate_cached`); a missing checkpoint raises, so no row is ever filled by hand."""
+    from lib.errors import CheckpointError
+
+    rows = []
+    for name, path, paper in entries:
+        if not Path(path).is_file():
+            raise CheckpointError(f"{path}: no checkpoint for the Table I row {name!r}")
+        m = evaluate_cached(path, data, key, camera, max_frames)
+        rows += result_rows({data_name: m}, name, paper)
+        rows[-1]["checkpoint"] = Path(path).name
+    return rows
+
+
+def offline_row(name: str, path, data, key: str, camera: str = "left") -> dict:
+    """Test metrics of a checkpoint plus smoothness: mean |change| of the prediction and of the
+    label between consecutive test samples (rad per frame)."""
+    m = evaluate_cached(path, data, key, camera)
+    return {"model": name, "mse_rad2": m["mse"], "rmse_deg": m["rmse_deg"],
+            "within_5deg_%": m["within_5deg"], "n": m["n"],
+            "mean_abs_dpred_rad": float(np.mean(np.abs(np.diff(m["pred"])))),
+            "mean_abs_dlabel_rad": float(np.mean(np.abs(np.diff(m["true"]))))}

@@ -72,3 +72,52 @@ def show_table(rows: list[dict], name: str | None = None, columns: list[str] | N
     except ImportError:  # outside IPython
         print(md)
     return md
+
+
+PAPER_SET = [
+    ("fig1_track", "Fig. 1: the simulated `paper` track (the authors' indoor track's counterpart)", "01"),
+    ("fig1_sim_vs_real", "Fig. 1: simulated camera frames beside the authors' real frames", "01"),
+    ("fig2_error", "Fig. 2: the red-line detector's overlay and error e = 320 − cx", "01"),
+    ("fig4_cnn_sim", "Fig. 4: CNN (ResNet-18) test predictions, simulated PD test run", "02"),
+    ("fig4_cnn_real", "Fig. 4: CNN test predictions on the authors' real test folder", "02"),
+    ("fig6_cnn_lstm_first_sim", "Fig. 6: CNN-LSTM model 1 (first data set), simulated test run", "03"),
+    ("fig7_cnn_lstm_sim", "Fig. 7: CNN-LSTM model 2 (enriched data set), simulated test run", "03"),
+    ("fig7_cnn_lstm_real", "Fig. 7: CNN-LSTM on the real test folder", "03"),
+    ("fig8_cnn_node_euler_sim", "Fig. 8: CNN-NODE (Euler), simulated test run", "04"),
+    ("fig8_cnn_node_euler_real", "Fig. 8: CNN-NODE (Euler) on the real test folder", "04"),
+    ("fig9_cnn_node_rk4_sim", "Fig. 9: CNN-NODE (RK4), simulated test run", "04"),
+    ("fig9_cnn_node_rk4_real", "Fig. 9: CNN-NODE (RK4) on the real test folder", "04"),
+    ("table1_sim", "Table I on the simulated test run: every model and the reference points", "04"),
+    ("table1_real", "Table I on the authors' real test folder, beside the paper's column", "04"),
+    ("closed_loop_comparison", "Closed loop: PD, CNN, CNN-LSTM, CNN-NODE (RK4) by speed (table)", "04"),
+    ("closed_loop_comparison_summary", "Closed loop: full runs and mean |CTE| per controller (figure)", "04"),
+    ("closed_loop_comparison_runs", "Closed loop: every run of the comparison", "04"),
+    ("mse_vs_closed_loop", "Offline MSE against closed-loop success and CTE", "04"),
+    ("latency_export", "Real time: eager, TorchScript and ONNX ms per frame on 1 thread", "04"),
+]
+"""The paper's counterpart set in reports/: (name, one line, notebook)."""
+
+
+def write_index(folder: Path | None = None) -> Path:
+    """Write ``reports/README.md``: the paper's counterpart set, then every other figure and
+    table found in the folder, one line each, with links; missing entries are marked."""
+    folder = Path(folder or REPORTS_DIR)
+    folder.mkdir(parents=True, exist_ok=True)
+    have = {p.stem: sorted(q.suffix[1:] for q in folder.glob(p.stem + ".*"))
+            for p in folder.iterdir() if p.suffix in (".png", ".md", ".csv", ".gif")
+            and p.name != "README.md"}
+
+    def line(name: str, text: str) -> str:
+        links = ", ".join(f"[{ext}]({name}.{ext})" for ext in have.get(name, []))
+        return f"- **{name}** — {text}: {links or '*missing (its notebook did not write it)*'}"
+
+    known = {name for name, _, _ in PAPER_SET}
+    lines = ["# reports/ — the figures and tables of the main job", "",
+             "Written by the notebooks (`bash scripts/main.sh`); regenerate rather than edit.", "",
+             "## The paper's counterpart set", ""]
+    lines += [line(name, f"{text} (notebook {nb})") for name, text, nb in PAPER_SET]
+    lines += ["", "## Every other figure and table", ""]
+    lines += [line(name, name.replace("_", " ")) for name in sorted(have) if name not in known]
+    path = folder / "README.md"
+    atomic_write(path, ("\n".join(lines) + "\n").encode())
+    return path

@@ -53,13 +53,23 @@ RECIPES = {
                                   "CNN-LSTM, real PD folder, left lens only"),
     "cnn_lstm_real": Recipe("cnn_lstm", "real", _BOTH_REAL, "both", "CNN-LSTM, real data"),
     "cnn_node_euler_sim": Recipe("cnn_node", "sim", _ENRICHED_SIM, "both",
-                                 "CNN-NODE (Euler), enriched set", {"method": "euler"}),
+                                 "CNN-NODE (Euler), (a) stacked image, enriched set",
+                                 {"method": "euler", "mode": "a"}),
     "cnn_node_rk4_sim": Recipe("cnn_node", "sim", _ENRICHED_SIM, "both",
-                               "CNN-NODE (RK4), enriched set", {"method": "rk4"}),
+                               "CNN-NODE (RK4), (a) stacked image, enriched set",
+                               {"method": "rk4", "mode": "a"}),
     "cnn_node_euler_real": Recipe("cnn_node", "real", _BOTH_REAL, "both",
-                                  "CNN-NODE (Euler), real data", {"method": "euler"}),
+                                  "CNN-NODE (Euler), (a) stacked image, real data",
+                                  {"method": "euler", "mode": "a"}),
     "cnn_node_rk4_real": Recipe("cnn_node", "real", _BOTH_REAL, "both",
-                                "CNN-NODE (RK4), real data", {"method": "rk4"}),
+                                "CNN-NODE (RK4), (a) stacked image, real data",
+                                {"method": "rk4", "mode": "a"}),
+    "cnn_node_b_rk4_sim": Recipe("cnn_node", "sim", _ENRICHED_SIM, "both",
+                                 "CNN-NODE (RK4), (b) ODE-RNN over 3 frames, enriched set",
+                                 {"method": "rk4", "mode": "b"}),
+    "cnn_node_b_rk4_real": Recipe("cnn_node", "real", _BOTH_REAL, "both",
+                                  "CNN-NODE (RK4), (b) ODE-RNN over 3 frames, real data",
+                                  {"method": "rk4", "mode": "b"}),
 }
 """Every named model of the notebooks."""
 
@@ -91,14 +101,15 @@ def recipe(key: str) -> Recipe:
         raise ConfigError(f"unknown model {key!r}; choose one of {', '.join(RECIPES)}") from None
 
 
-def training_data(r: Recipe, profile: Profile, real_root: Path | None = None) -> list:
-    """The training logs (sim DriveLogs) or folders (real paths) of a recipe."""
+def training_data(r: Recipe, profile: Profile, real_root: Path | None = None,
+                  camera: str | None = None) -> list:
+    """The training logs (sim DriveLogs, with the recipe's lenses or ``camera``) or folders (real paths) of a recipe."""
     if r.data == "sim":
         from lib.evaluate import load_logs
         from lib.experiments import ensure_datasets
 
         sets = ensure_datasets(profile)
-        return load_logs([p for name in r.sets for p in sets[name]], r.camera)
+        return load_logs([p for name in r.sets for p in sets[name]], camera or r.camera)
     root = real_root or config.real_data_root()
     if root is None:
         raise ConfigError("this model trains on the real data: set RACECAR_REAL_DATA")

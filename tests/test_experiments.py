@@ -329,3 +329,31 @@ def test_grid_cache_file_name_is_safe_for_any_label(tmp_path, monkeypatch):
     path = experiments._grid_path("PD (paper's /Ts)", config.PROFILES["smoke"])
     assert path.parent == tmp_path / "closed_loop" and "/" not in path.name
     assert path.name.endswith("-smoke.json")
+
+
+def test_export_timings_checks_and_times_both_exports(tmp_path):
+    torch.manual_seed(0)
+    model = build_model("cnn_node", mode="a", method="rk4", input_hw=[24, 64]).eval()
+    pre = {"input_hw": [24, 64], "mean": [100.0, 110.0, 120.0], "std": [60.0, 60.0, 60.0],
+           "seq_len": model.seq_len}
+    ckpt = save_checkpoint(tmp_path / "node.pt", model, model_name="cnn_node", model_cfg=model.cfg,
+                           preprocess=pre)
+    row = experiments.export_timings(ckpt, tmp_path / "exports", n=5)
+    assert (tmp_path / "exports" / "node.torchscript.pt").is_file()
+    assert (tmp_path / "exports" / "node.onnx").is_file()
+    assert row["torchscript_max_diff"] <= 1e-5 and row["onnx_max_diff"] <= 1e-5
+    for k in ("eager_ms", "torchscript_ms", "onnx_ms"):
+        assert math.isfinite(row[k]) and row[k] > 0
+    assert row["budget_ms"] == pytest.approx(40.0) and row["threads"] == 1
+
+
+def test_compare_controllers_labels_and_latency(tmp_path, monkeypatch):
+    monkeypatch.setattr(experiments, "RUNS_DIR", tmp_path)
+    seen = []
+    monkeypatch.setattr(experiments, "closed_loop_grid",
+                        lambda spec, label, conds, profile=None, latency_ms=0, **kw:
+                        seen.append((spec, label, latency_ms)) or [{"controller": label}])
+    monkeypatch.setattr(experiments, "policy_latency_ms", lambda path: {"mean_ms": 2.34})
+    rows = experiments.compare_controllers({"PD": "pd", "Net": tmp_path / "m.pt"}, [FAST], SMOKE)
+    assert rows == [{"controller": "PD"}, {"controller": "Net"}]
+    assert seen == [("pd", "PD", config.PD_LATENCY_MS), (f"model:{tmp_path / 'm.pt'}", "Net", 2.3)]

@@ -158,3 +158,32 @@ def test_reference_rows_match_the_data_readme(real_root):
     assert abs(prev["mse_rad2"] - 0.0032) < 0.00005
     assert const["n"] == 829 and prev["n"] < const["n"]  # the first frame of each lens has no predecessor
     assert prev["within_5deg_%"] > const["within_5deg_%"]
+
+
+def test_table_one_reads_every_row_from_its_checkpoint(tmp_path, monkeypatch):
+    """Table I rows come from the checkpoints: other weights give other rows; no checkpoint, no row."""
+    logs = [make_log(9, 4, "left", "a"), make_log(9, 5, "right", "b")]
+    a, b = save_model(tmp_path / "a.pt", seed=0), save_model(tmp_path / "b.pt", seed=1)
+    rows = protocol.table_one([("A", a, 0.0016), ("B", b, None)], logs, "toy")
+    for row, path in zip(rows, (a, b)):
+        direct = predict_checkpoint(path, logs)
+        assert row["mse_rad2"] == pytest.approx(direct["mse"], rel=1e-5)
+        assert row["n"] == direct["n"] == 2 * (9 - 2) and row["checkpoint"] == path.name
+    assert rows[0]["paper_mse_rad2"] == 0.0016 and rows[1]["paper_mse_rad2"] == ""
+    assert rows[0]["mse_rad2"] != rows[1]["mse_rad2"]
+    save_model(b, seed=2)   # retrained: the table follows the new weights
+    again = protocol.table_one([("B", b, None)], logs, "toy")
+    assert again[0]["mse_rad2"] == pytest.approx(predict_checkpoint(b, logs)["mse"], rel=1e-5)
+    assert again[0]["mse_rad2"] != rows[1]["mse_rad2"]
+    with pytest.raises(Exception, match="no checkpoint for the Table I row 'C'"):
+        protocol.table_one([("C", tmp_path / "missing.pt", None)], logs, "toy")
+
+
+def test_logs_reference_rows_by_hand():
+    train, test = make_log(6, 7), make_log(5, 8)
+    const, prev = protocol.logs_reference_rows([train], [test], seq_len=1, data="toy")
+    clip = lambda x: np.clip(x, -config.STEER_LIMIT, config.STEER_LIMIT)  # noqa: E731
+    y = clip(test.steering).astype(np.float64)
+    assert const["mse_rad2"] == pytest.approx(np.mean((y - clip(train.steering).mean()) ** 2), rel=1e-5)
+    assert prev["mse_rad2"] == pytest.approx(np.mean((y[1:] - y[:-1]) ** 2), rel=1e-5)
+    assert const["data"] == prev["data"] == "toy" and prev["n"] == 4

@@ -97,3 +97,20 @@ def test_save_table_chosen_columns_and_empty_rows(tmp_path):
     assert (tmp_path / "empty.md").read_text() == "(no rows)\n"
     assert (tmp_path / "empty.csv").exists()
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_write_index_lists_the_paper_set_and_the_rest(tmp_path):
+    from lib.report import PAPER_SET, write_index
+
+    fig = plt.figure()
+    plt.plot([0, 1])
+    save_figure(fig, "fig2_error", folder=tmp_path)
+    save_figure(fig, "something_else", folder=tmp_path)
+    plt.close(fig)
+    save_table([{"a": 1}], "table1_real", folder=tmp_path)
+    text = write_index(tmp_path).read_text()
+    assert text.count("\n- **") == len(PAPER_SET) + 1
+    assert "**fig2_error** — Fig. 2" in text and "[png](fig2_error.png)" in text
+    assert "[md](table1_real.md)" in text and "[csv](table1_real.csv)" in text
+    assert "**fig8_cnn_node_euler_sim**" in text and "missing" in text
+    assert "**something_else** — something else: [pdf](something_else.pdf), [png](something_else.png)" in text
