@@ -376,17 +376,35 @@ def dataset_table(sets: dict[str, list]) -> list[dict]:
     return rows
 
 
-def policy_latency_ms(checkpoint, n: int = 60, track: str = "paper", threads: int = 1) -> dict:
+def policy_latency_ms(checkpoint, n: int = 60, track: str = "paper", threads: int = 1,
+                      cache: bool = True) -> dict:
     """Inference time per frame of a checkpoint's policy on rendered frames, 1 torch thread.
 
     Returns mean, median and p95 in ms over ``n`` calls (after 5 warm-up calls), buffering and
-    preprocessing included: what the controller costs inside the 40 ms frame period.
+    preprocessing included: what the controller costs inside the 40 ms frame period. The first
+    measurement of a checkpoint is kept in ``<checkpoint>.latency.json`` under its content hash
+    and read back afterwards, so every notebook drives a model with the same delay (and finds
+    its cached closed-loop runs); a retrained checkpoint is measured again.
     """
     import torch
 
     from lib.evaluate import ModelPolicy
     from lib.sim.world import CarState, Observation
 
+    path = Path(checkpoint)
+    store = path.with_name(path.name + ".latency.json")
+    key = f"n={n}|track={track}|threads={threads}"
+    digest = hashlib.sha1(path.read_bytes()).hexdigest()[:16] if cache else ""
+    stored = {}
+    if cache and store.exists():
+        try:
+            stored = json.loads(store.read_text())
+        except (OSError, ValueError):  # a damaged file is a miss
+            stored = {}
+        if stored.get("sha") != digest:
+            stored = {}
+        if key in stored.get("results", {}):
+            return stored["results"][key]
     before = torch.get_num_threads()
     torch.set_num_threads(threads)
     try:
@@ -399,9 +417,13 @@ def policy_latency_ms(checkpoint, n: int = 60, track: str = "paper", threads: in
         ms = np.asarray(policy.timings_ms[5:])
     finally:
         torch.set_num_threads(before)
-    return {"mean_ms": float(ms.mean()), "median_ms": float(np.median(ms)),
-            "p95_ms": float(np.percentile(ms, 95)), "budget_ms": 1000 * config.DT,
-            "threads": threads}
+    result = {"mean_ms": float(ms.mean()), "median_ms": float(np.median(ms)),
+              "p95_ms": float(np.percentile(ms, 95)), "budget_ms": 1000 * config.DT,
+              "threads": threads}
+    if cache:
+        results = {**stored.get("results", {}), key: result}
+        atomic_write(store, json.dumps({"sha": digest, "results": results}, indent=1))
+    return result
 
 
 def first_failure(rows: list[dict]) -> Condition | None:
@@ -497,3 +519,40 @@ def compare_controllers(specs: dict, conds: list[Condition], profile: Profile | 
             lat = config.PD_LATENCY_MS
         rows += closed_loop_grid(spec, label, conds, profile, latency_ms=lat, **grid_kw)
     return rows
+
+
+def shadow_expert(spec, cond: Condition, expert="pd", track: str = "paper", laps: int = 1,
+                  latency_ms: float = config.PD_LATENCY_MS, seed: int = 0) -> dict:
+    """Drive ``spec`` in ``cond`` while the expert rides along on the same frames without acting.
+
+    Returns arrays over the run's steps: ``t`` (s), ``learner`` and ``expert`` steering (rad),
+    ``cte`` (m), plus ``ended`` — what the expert would have commanded on the states the learner
+    itself visits (the covariate shift of behaviour cloning; the data DAgger would collect).
+    """
+    import torch
+
+    torch.set_num_threads(1)
+    from lib.sim.track import load_track
+    from lib.sim.world import run_closed_loop
+
+    trk = load_track(track)
+    learner = build_controller(spec, trk, seed, cond.speed)
+    teacher = build_controller(expert, trk, seed, cond.speed)
+    rows = []
+
+    def both(obs):
+        u = float(learner(obs))
+        rows.append((obs.t, u, float(teacher(obs)), obs.state.cte))
+        return u
+
+    both.cameras = tuple(sorted(set(getattr(learner, "cameras", ("left",)))
+                                | set(getattr(teacher, "cameras", ("left",)))))
+    for c in (learner, teacher):
+        if callable(getattr(c, "reset", None)):
+            c.reset()
+    res = run_closed_loop(both, track=trk, speed=cond.speed, laps=laps, start=cond.start,
+                          direction=cond.direction, lighting=cond.lighting, seed=seed,
+                          latency_ms=latency_ms, actuation_ms=config.ACTUATION_MS)
+    a = np.asarray(rows, np.float64).reshape(-1, 4)
+    return {"t": a[:, 0], "learner": a[:, 1], "expert": a[:, 2], "cte": a[:, 3], "ended": res.ended,
+            "laps": res.summary["laps_completed"]}

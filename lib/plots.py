@@ -152,11 +152,15 @@ def solver_example(times, exact, trajectories: dict, error_rows: dict, dt: float
     for (name, rows), marker in zip(error_rows.items(), ("o", "^", "s")):
         for method, style in (("euler", "--"), ("rk4", "-")):
             r = [row for row in rows if row["method"] == method]
-            ax2.loglog([row["step_size_s"] for row in r], [max(row["relative_error"], 1e-16) for row in r],
+            ax2.loglog([1000 * row["step_size_s"] for row in r],
+                       [max(row["relative_error"], 1e-16) for row in r],
                        style, marker=marker, label=f"{name}, {method}")
-    ax2.axvline(dt, color="grey", lw=1, ls=":")
-    ax2.text(dt, ax2.get_ylim()[0], " one frame\n interval", fontsize=8, va="bottom")
-    ax2.set_xlabel("step size (s)")
+    ax2.axvline(1000 * dt, color="grey", lw=1, ls=":")
+    ax2.text(1000 * dt, ax2.get_ylim()[0], "one frame\ninterval ", fontsize=8, va="bottom", ha="right")
+    steps = sorted({1000 * row["step_size_s"] for rows in error_rows.values() for row in rows})
+    ax2.set_xticks(steps, [f"{v:g}" for v in steps])
+    ax2.minorticks_off()
+    ax2.set_xlabel("step size (ms)")
     ax2.set_ylabel("error at t = 0.04 s / |h(0.04) − h(0)|")
     ax2.set_title("error over one frame interval")
     ax2.legend(fontsize=7)
@@ -197,17 +201,38 @@ def mse_vs_closed_loop(points: list[dict]):
 
     ``points``: dicts with model, mse_rad2, full_runs_%, mean_abs_cte_m.
     """
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4))
-    for p in points:
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.2))
+    markers = "os^Dv<>Px*"
+    for i, p in enumerate(points):
         for ax, y in zip(axes, (p["full_runs_%"], 100 * p["mean_abs_cte_m"])):
-            ax.scatter(p["mse_rad2"], y, s=40)
-            ax.annotate(p["model"], (p["mse_rad2"], y), textcoords="offset points", xytext=(5, 4),
-                        fontsize=8)
+            ax.scatter(p["mse_rad2"], y, s=55, marker=markers[i % len(markers)], alpha=0.8,
+                       label=p["model"] if ax is axes[1] else None)
+    axes[1].legend(fontsize=8, loc="center left", bbox_to_anchor=(1.02, 0.5))
     for ax, ylabel in zip(axes, ("runs completing every lap (%)", "mean |CTE| (cm)")):
         ax.set_xscale("log")
         ax.set_xlabel("simulated test MSE (rad²)")
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3, which="both")
     axes[0].set_ylim(-5, 105)
+    fig.tight_layout()
+    return fig
+
+
+def shadow_expert(trace: dict, label: str = "learner", train_max: float | None = None):
+    """The learner's and the shadow expert's steering (rad) and the CTE (m) over the learner's run."""
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
+    ax1.plot(trace["t"], trace["expert"], color="k", lw=1.2, label="expert (PD) on the same frames")
+    ax1.plot(trace["t"], trace["learner"], color="tab:red", lw=1.0, label=f"{label} (driving)")
+    if train_max is not None:
+        ax1.axhspan(-train_max, train_max, color="tab:blue", alpha=0.08,
+                    label=f"training labels' range (±{train_max:.2f} rad)")
+    ax1.set_ylabel("steering (rad)")
+    ax1.legend(fontsize=8, loc="upper left")
+    ax1.grid(alpha=0.3)
+    ax2.plot(trace["t"], trace["cte"], color="tab:green")
+    ax2.set_ylabel("cross-track error (m)")
+    ax2.set_xlabel("time (s)")
+    ax2.set_title(f"run ended: {trace['ended']} after {trace['laps']} laps", fontsize=9)
+    ax2.grid(alpha=0.3)
     fig.tight_layout()
     return fig

@@ -322,6 +322,22 @@ def test_policy_latency_ms(tmp_path):
     assert lat["median_ms"] <= lat["p95_ms"]
     assert lat["budget_ms"] == pytest.approx(1000 * config.DT) == pytest.approx(40.0)
     assert lat["threads"] == 1
+    # measured once per checkpoint: read back (nothing runs), re-measured when the weights change
+    import lib.evaluate
+    real = lib.evaluate.ModelPolicy.from_checkpoint
+    lib.evaluate.ModelPolicy.from_checkpoint = boom
+    try:
+        assert experiments.policy_latency_ms(ckpt, n=12, track="oval", threads=1) == lat
+        with pytest.raises(AssertionError):
+            experiments.policy_latency_ms(ckpt, n=13, track="oval", threads=1)  # another key
+        with torch.no_grad():
+            model.fc.bias += 1.0
+        save_checkpoint(ckpt, model, model_name="cnn_lstm", model_cfg=model.cfg, preprocess=pre)
+        with pytest.raises(AssertionError):
+            experiments.policy_latency_ms(ckpt, n=12, track="oval", threads=1)
+    finally:
+        lib.evaluate.ModelPolicy.from_checkpoint = real
+    assert experiments.policy_latency_ms(ckpt, n=12, track="oval", threads=1, cache=False)["threads"] == 1
 
 
 def test_grid_cache_file_name_is_safe_for_any_label(tmp_path, monkeypatch):
