@@ -4,7 +4,7 @@
 source "$(dirname "$0")/setup.sh"
 export RACECAR_PROFILE=${RACECAR_PROFILE:-smoke}
 set +e
-python -m pytest tests notebooks --nbval-lax --nbval-current-env -p no:cacheprovider -rs "$@"
+python -m pytest tests notebooks --nbval-lax --nbval-current-env -p no:cacheprovider -rs --durations=8 "$@"
 rc=$?
 set -e
 if [ "$rc" -eq 5 ]; then
