@@ -146,7 +146,8 @@ def closed_loop_grid(spec, label: str, conds: list[Condition] | None = None,
     Each run is cached in ``runs/closed_loop/<label>-<profile>.json`` (label made file-safe)
     under a key of everything that decides it (spec and checkpoint hash, condition, track,
     laps, the delay in physics steps, seed, simulator/policy code), so a later call — another
-    notebook, or a grid with more conditions — runs only what is missing.
+    notebook, or a grid with more conditions — runs only what is missing. Workers are spawned
+    processes: from a script, call this under ``if __name__ == "__main__":``.
     """
     from lib.progress import tqdm
 
@@ -335,12 +336,42 @@ def ensure_datasets(profile: Profile | None = None, track: str = "paper",
     A manifest ``data/<profile>/manifest.json`` holds the specs and a hash of the simulator and
     controller code; when either changes, the sets are recorded again.
     """
+    profile = profile or get_profile()
+    return _ensure_sets(DATA_DIR / profile.name, record_specs(profile), track,
+                        config.SPEED_LOW, force)
+
+
+FAST_SETS = ("human_ccw_fast", "human_cw_fast")
+"""Names of the extra human sets driven at 1.2 m/s (notebook 04's last section)."""
+
+
+def fast_specs(profile: Profile | None = None) -> list[RecordSpec]:
+    """Human-like laps at 1.2 m/s, both directions: human_frames / 2 frames each, the same
+    distance as the 0.6 m/s human sets (one 21.3 m lap at 1.2 m/s is 444 frames)."""
+    p = profile or get_profile()
+    n = max(1, int(round(p.human_frames / 2)))
+    return [RecordSpec("human_ccw_fast", "manual", n, "ccw", 0.25, p.seed + 500),
+            RecordSpec("human_cw_fast", "manual", n, "cw", 0.75, p.seed + 600)]
+
+
+def ensure_fast_sets(profile: Profile | None = None, track: str = "paper",
+                     force: bool = False) -> dict[str, list[Path]]:
+    """The human sets at 1.2 m/s under ``data/<profile>/fast/`` (own manifest; recorded if
+    missing or stale). They are not part of :func:`record_specs`, so adding them leaves the
+    data version, and every model trained without them, unchanged."""
+    profile = profile or get_profile()
+    return _ensure_sets(DATA_DIR / profile.name / "fast", fast_specs(profile), track,
+                        config.SPEED_HIGH, force)
+
+
+def _ensure_sets(root: Path, specs: list[RecordSpec], track: str, speed: float,
+                 force: bool) -> dict[str, list[Path]]:
+    """Record ``specs`` at ``speed`` under ``root`` unless its manifest says they are current."""
     from lib.progress import tqdm
 
-    profile = profile or get_profile()
-    root = DATA_DIR / profile.name
-    specs = record_specs(profile)
     want = {"track": track, "code": _code_version(), "specs": [asdict(s) for s in specs]}
+    if speed != config.SPEED_LOW:
+        want["speed"] = speed
     manifest = root / "manifest.json"
     try:
         have = json.loads(manifest.read_text()) if not force and manifest.exists() else None
@@ -354,7 +385,7 @@ def ensure_datasets(profile: Profile | None = None, track: str = "paper",
         shutil.rmtree(root)
     sets = {}
     for spec in tqdm(specs, desc="recording data sets"):
-        sets[spec.name] = record_set(spec, root / spec.name, track)
+        sets[spec.name] = record_set(spec, root / spec.name, track, speed)
     atomic_write(manifest, json.dumps({"spec": want, "sets": {
         k: [str(p.relative_to(root)) for p in v] for k, v in sets.items()}}, indent=1))
     return sets

@@ -52,6 +52,8 @@ RECIPES = {
     "cnn_lstm_first_real": Recipe("cnn_lstm", "real", ("pd",), "left",
                                   "CNN-LSTM, real PD folder, left lens only"),
     "cnn_lstm_real": Recipe("cnn_lstm", "real", _BOTH_REAL, "both", "CNN-LSTM, real data"),
+    "cnn_lstm_fast_sim": Recipe("cnn_lstm", "sim", _ENRICHED_SIM + ("human_ccw_fast", "human_cw_fast"),
+                                "both", "CNN-LSTM, enriched set + human laps at 1.2 m/s"),
     "cnn_node_euler_sim": Recipe("cnn_node", "sim", _ENRICHED_SIM, "both",
                                  "CNN-NODE (Euler), (a) stacked image, enriched set",
                                  {"method": "euler", "mode": "a"}),
@@ -106,9 +108,11 @@ def training_data(r: Recipe, profile: Profile, real_root: Path | None = None,
     """The training logs (sim DriveLogs, with the recipe's lenses or ``camera``) or folders (real paths) of a recipe."""
     if r.data == "sim":
         from lib.evaluate import load_logs
-        from lib.experiments import ensure_datasets
+        from lib.experiments import FAST_SETS, ensure_datasets, ensure_fast_sets
 
         sets = ensure_datasets(profile)
+        if set(r.sets) & set(FAST_SETS):
+            sets = {**sets, **ensure_fast_sets(profile)}
         return load_logs([p for name in r.sets for p in sets[name]], camera or r.camera)
     root = real_root or config.real_data_root()
     if root is None:

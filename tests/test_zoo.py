@@ -12,7 +12,8 @@ def test_every_recipe_is_well_formed():
     for key, r in zoo.RECIPES.items():
         assert r.model in MODEL_NAMES and r.data in ("sim", "real") and r.camera in ("left", "right", "both")
         if r.data == "sim":
-            names = {s.name for s in experiments.record_specs(config.PROFILES["smoke"])}
+            names = {s.name for s in experiments.record_specs(config.PROFILES["smoke"])
+                     + experiments.fast_specs(config.PROFILES["smoke"])}
             assert set(r.sets) <= names, key
         else:
             assert set(r.sets) <= set(zoo.REAL_FOLDERS), key
