@@ -373,3 +373,19 @@ def test_compare_controllers_labels_and_latency(tmp_path, monkeypatch):
     rows = experiments.compare_controllers({"PD": "pd", "Net": tmp_path / "m.pt"}, [FAST], SMOKE)
     assert rows == [{"controller": "PD"}, {"controller": "Net"}]
     assert seen == [("pd", "PD", config.PD_LATENCY_MS), (f"model:{tmp_path / 'm.pt'}", "Net", 2.3)]
+
+
+def test_fast_sets_are_separate_and_leave_the_data_version(tmp_path, monkeypatch):
+    monkeypatch.setattr(experiments, "DATA_DIR", tmp_path)
+    version = experiments.data_version(TINY, track="oval")
+    sets = experiments.ensure_fast_sets(TINY, track="oval")
+    assert list(sets) == list(experiments.FAST_SETS)
+    manifest = json.loads((tmp_path / "smoke" / "fast" / "manifest.json").read_text())
+    assert manifest["spec"]["speed"] == config.SPEED_HIGH
+    for name, paths in sets.items():
+        (log,) = load_logs(paths[:1])
+        assert np.sum(log.camera == "left") == 5              # human_frames / 2
+        assert paths[0].parent == tmp_path / "smoke" / "fast" / name
+    assert experiments.data_version(TINY, track="oval") == version
+    monkeypatch.setattr(experiments, "record_set", boom)      # read back from its manifest
+    assert experiments.ensure_fast_sets(TINY, track="oval") == sets
