@@ -425,7 +425,9 @@ def policy_latency_ms(checkpoint, n: int = 60, track: str = "paper", threads: in
     path = Path(checkpoint)
     store = path.with_name(path.name + ".latency.json")
     key = f"n={n}|track={track}|threads={threads}"
-    digest = hashlib.sha1(path.read_bytes()).hexdigest()[:16] if cache else ""
+    from lib.protocol import _sha
+
+    digest = _sha(path) if cache else ""
     stored = {}
     if cache and store.exists():
         try:
