@@ -1,11 +1,12 @@
-"""Profiles, the paper's constants, and the one seeding helper.
+"""Profiles, the paper's constants, the one seeding helper and the torch thread count.
 
-Every number of the paper lives here once (values from ../shared/DESIGN.md §1); every size that
+Every number of the paper lives here once (their sources in docs/REFERENCE.md); every size that
 changes between the three run profiles (``smoke``, ``default``, ``paper``) is one field of
 :class:`Profile`. Select a profile with ``RACECAR_PROFILE`` or :func:`get_profile`.
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
@@ -97,7 +98,7 @@ BRIGHTNESS_DELTA = 40
 """Brightness shift of the x3 augmentation (original, +delta, -delta), grey levels."""
 
 # --------------------------------------------------------------------------------------------
-# Topics (DESIGN.md §2)
+# Topics (docs/REFERENCE.md (topics))
 # --------------------------------------------------------------------------------------------
 TOPIC_LEFT = "/zed/zed_node/left/image_rect_color"
 """Left lens image topic."""
@@ -265,6 +266,19 @@ def torch_generator(seed: int, *keys: int | str):
     g = torch.Generator()
     g.manual_seed(int(make_rng(seed, *keys).integers(0, 2**62)))
     return g
+
+
+@contextlib.contextmanager
+def torch_threads(n: int):
+    """Run the block with ``n`` torch threads (at least 1), restoring the count afterwards."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(max(1, int(n)))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def deg(rad: float) -> float:

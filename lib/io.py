@@ -1,7 +1,8 @@
-"""Atomic file writes: a final name only ever holds a complete file."""
+"""Atomic file writes (a final name only ever holds a complete file) and the one file digest."""
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 import tempfile
 from pathlib import Path
@@ -37,3 +38,15 @@ def atomic_write(path, data: bytes | str) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_bytes(data.encode() if isinstance(data, str) else data)
     return Path(path)
+
+
+def file_digest(path, length: int = 16) -> str:
+    """The SHA-1 of a file's bytes, read in 1 MiB blocks, as the first ``length`` hex digits.
+
+    The one content hash of the project: checkpoints, caches and manifests key on it.
+    """
+    h = hashlib.sha1()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()[:length]

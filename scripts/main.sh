@@ -3,4 +3,4 @@
 # default "default"), saving each in place and writing figures and tables to reports/.
 source "$(dirname "$0")/setup.sh"
 export RACECAR_PROFILE=${RACECAR_PROFILE:-default}
-exec python -m lib.run_notebooks "$@"
+exec python -m lib.study.run_notebooks "$@"

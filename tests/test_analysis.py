@@ -1,4 +1,4 @@
-"""lib.analysis: the detector on synthetic frames, lags within a run, the fit against labels."""
+"""lib.study.analysis: the detector on synthetic frames, lags within a run, the fit against labels."""
 from __future__ import annotations
 
 import math
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from lib import config
-from lib.analysis import (detect_errors, detector_vs_labels, fit_line, previous_in_run,
+from lib.study.analysis import (detect_errors, detector_vs_labels, fit_line, previous_in_run,
                           stereo_offset_px, summary_rows)
 from lib.control.lane import detect_line
 from lib.data import DriveLog

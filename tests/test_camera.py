@@ -100,7 +100,7 @@ def test_walls_horizon_and_crop():
     assert (frame[:C.WALL_ROW0] == frame[0, 0]).all()  # the plain upper wall
     assert not red_mask(frame)[:C.FIRST_FLOOR_ROW].any()
     # along the paper track the floor meets the walls ~10 % down the 224x224 crop, as in the
-    # real frames (DESIGN.md: 10-15 %)
+    # real frames (docs/REFERENCE.md: 10-15 %)
     t = cam.track
     fracs = []
     for s in np.arange(0, t.length, 0.5):

@@ -1,4 +1,4 @@
-"""lib.checkpoint: round trip, weights_only safety, corrupt / foreign / wrong-model files refused."""
+"""lib.models.checkpoint: round trip, weights_only safety, corrupt / foreign / wrong-model files refused."""
 from __future__ import annotations
 
 import collections
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from lib import checkpoint
-from lib.checkpoint import FORMAT_VERSION, load_checkpoint, read_checkpoint, save_checkpoint
+from lib.models import checkpoint
+from lib.models.checkpoint import FORMAT_VERSION, load_checkpoint, read_checkpoint, save_checkpoint
 from lib.errors import CheckpointError
 from test_train import HW, TinyNet
 
@@ -122,7 +122,6 @@ def test_wrong_or_unknown_model_name_refused(tmp_path, tiny_builder):
         load_checkpoint(path, expect_model="cnn")
     raw = torch.load(path, weights_only=True)
     torch.save({**raw, "model_name": "transformer"}, tmp_path / "unknown.pt")
-    pytest.importorskip("lib.models")
     with pytest.raises(CheckpointError, match=r"unknown\.pt.*unknown model name 'transformer'"):
         load_checkpoint(tmp_path / "unknown.pt")
 

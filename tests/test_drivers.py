@@ -108,8 +108,8 @@ def test_factory():
 
 
 def test_factory_loads_a_model_checkpoint(tmp_path):
-    from lib.checkpoint import save_checkpoint
-    from lib.evaluate import ModelPolicy
+    from lib.models.checkpoint import save_checkpoint
+    from lib.control.policy import ModelPolicy
     from lib.models import build_model
 
     model = build_model("cnn_lstm", input_hw=list(config.PILOTNET_HW), seq_len=config.SEQ_LEN)

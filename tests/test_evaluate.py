@@ -1,4 +1,4 @@
-"""lib.evaluate: metrics by hand, baselines, the Fig. 4 plot, ModelPolicy, CLI, real models."""
+"""lib.learning.evaluate: metrics by hand, baselines, the Fig. 4 plot, ModelPolicy, CLI, real models."""
 from __future__ import annotations
 
 import json
@@ -13,11 +13,13 @@ from torch import nn
 from lib import config
 from lib.cli import main
 from lib.data import DriveLog
-from lib.checkpoint import load_checkpoint
+from lib.models.checkpoint import load_checkpoint
 from lib.data.dataset import TorchFrames, build_frameset, zscore_stats
 from lib.errors import CheckpointError, DataError
-from lib.evaluate import (ModelPolicy, constant_baseline, evaluate_checkpoint, metrics,
-                          plot_predictions, predict, previous_label_baseline)
+from lib.control.policy import ModelPolicy
+from lib.learning.evaluate import (constant_baseline, evaluate_checkpoint, metrics, plot_predictions,
+                                   predict, previous_label_baseline)
+from lib.sim import world
 
 
 def test_metrics_by_hand():
@@ -135,8 +137,8 @@ def test_policy_saturates_and_reads_its_lens():
 
 @pytest.fixture(scope="module")
 def lstm_checkpoint(tmp_path_factory):
-    """A tiny real CNN-LSTM trained one epoch by lib.train.fit on synthetic logs."""
-    from lib.train import fit
+    """A tiny real CNN-LSTM trained one epoch by lib.learning.train.fit on synthetic logs."""
+    from lib.learning.train import fit
 
     out = tmp_path_factory.mktemp("ckpt") / "lstm.pt"
     logs = [make_log(40, "left", "a", seed=1), make_log(40, "right", "a", seed=2)]
@@ -149,7 +151,7 @@ def test_fit_evaluate_and_policy_with_a_real_model(lstm_checkpoint, capsys):
     out, logs, res = lstm_checkpoint
     assert res.history[0]["epoch"] == 1 and res.val_metrics["n"] > 0
     # predict on the validation split reproduces the validation MSE of training
-    from lib.train import training_split
+    from lib.learning.train import training_split
 
     model, ckpt = load_checkpoint(out, expect_model="cnn_lstm")
     pre = ckpt["preprocess"]
@@ -245,7 +247,6 @@ def test_real_reference_points(real_root):
 
 
 def test_policy_drives_the_simulator(lstm_checkpoint):
-    world = pytest.importorskip("lib.sim.world")
     out, _, _ = lstm_checkpoint
     policy = ModelPolicy.from_checkpoint(out, lens="right")
     res = world.run_closed_loop(policy, track="paper", laps=1, max_time_s=1.0)

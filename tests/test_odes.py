@@ -1,4 +1,4 @@
-"""lib.odes: the worked Euler / RK4 example of notebook 04, on torchdiffeq."""
+"""lib.study.odes: the worked Euler / RK4 example of notebook 04, on torchdiffeq."""
 from __future__ import annotations
 
 import math
@@ -6,7 +6,8 @@ import math
 import pytest
 import torch
 
-from lib import config, odes
+from lib import config
+from lib.study import odes
 from lib.errors import ConfigError
 from lib.models.pilotnet import ODEFunc
 

@@ -1,4 +1,4 @@
-"""lib.protocol: the real-data folders, metrics cached next to a checkpoint, table rows, references."""
+"""lib.study.protocol: the real-data folders, metrics cached next to a checkpoint, table rows, references."""
 from __future__ import annotations
 
 import json
@@ -8,12 +8,14 @@ import numpy as np
 import pytest
 import torch
 
-from lib import config, protocol
-from lib.checkpoint import save_checkpoint
+from lib import config
+from lib.study import protocol
+from lib.models.checkpoint import save_checkpoint
 from lib.data import DriveLog
-from lib.evaluate import metrics
+from lib.io import file_digest
+from lib.learning.evaluate import metrics
 from lib.models import build_model
-from lib.protocol import evaluate_cached, predict_checkpoint, real_paths, result_rows
+from lib.study.protocol import evaluate_cached, predict_checkpoint, real_paths, result_rows
 
 HW = [33, 100]
 
@@ -70,7 +72,7 @@ def test_evaluate_cached_round_trip(tmp_path, monkeypatch):
     cache = tmp_path / "m.pt.metrics.json"
     assert cache.exists() and not list(tmp_path.glob(".*.tmp"))
     stored = json.loads(cache.read_text())
-    assert stored["sha"] == protocol._sha(ckpt) and {k.split("|")[0] for k in stored["results"]} == {"synthetic"}
+    assert stored["tag"] == file_digest(ckpt) and len(stored["entries"]) == 1
     assert first["pred"].dtype == np.float32 and first["true"].dtype == np.float32
     np.testing.assert_allclose(first["pred"], direct["pred"], rtol=1e-5, atol=1e-6)
     np.testing.assert_array_equal(first["true"], direct["true"])
@@ -100,20 +102,19 @@ def test_evaluate_cached_new_checkpoint_bytes_invalidate(tmp_path, monkeypatch):
     a = evaluate_cached(ckpt, logs, "k", camera="left")
     evaluate_cached(ckpt, logs, "k2", camera="left")
     assert len(calls) == 2 and calls[0] == ("left", 0)
-    assert {k.split("|")[0] for k in json.loads(
-        (tmp_path / "m.pt.metrics.json").read_text())["results"]} == {"k", "k2"}
+    assert len(json.loads((tmp_path / "m.pt.metrics.json").read_text())["entries"]) == 2
     evaluate_cached(ckpt, logs, "k", camera="left")
     assert len(calls) == 2  # cached
 
-    old_sha = protocol._sha(ckpt)
+    old_sha = file_digest(ckpt)
     save_model(ckpt, seed=1)  # other weights: other bytes under the same name
-    assert protocol._sha(ckpt) != old_sha
+    assert file_digest(ckpt) != old_sha
     b = evaluate_cached(ckpt, logs, "k", camera="left")
     assert len(calls) == 3
     assert not np.allclose(a["pred"], b["pred"])
     np.testing.assert_array_equal(a["true"], b["true"])
     stored = json.loads((tmp_path / "m.pt.metrics.json").read_text())
-    assert stored["sha"] == protocol._sha(ckpt) and {k.split("|")[0] for k in stored["results"]} == {"k"}  # old ones gone
+    assert stored["tag"] == file_digest(ckpt) and len(stored["entries"]) == 1  # old ones gone
 
 
 def test_real_results_protocol(tmp_path, monkeypatch):

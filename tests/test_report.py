@@ -1,4 +1,4 @@
-"""lib.report: figures as PNG + PDF, tables as Markdown + CSV, the number formatting."""
+"""lib.study.report: figures as PNG + PDF, tables as Markdown + CSV, the number formatting."""
 from __future__ import annotations
 
 import csv
@@ -9,8 +9,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from lib import report  # noqa: E402
-from lib.report import markdown_table, save_figure, save_table  # noqa: E402
+from lib.study import report  # noqa: E402
+from lib.study.report import markdown_table, save_figure, save_table  # noqa: E402
 
 
 def test_save_figure_writes_png_and_pdf_and_no_temporary_file(tmp_path):
@@ -100,7 +100,7 @@ def test_save_table_chosen_columns_and_empty_rows(tmp_path):
 
 
 def test_write_index_lists_the_paper_set_and_the_rest(tmp_path):
-    from lib.report import PAPER_SET, write_index
+    from lib.study.report import PAPER_SET, write_index
 
     fig = plt.figure()
     plt.plot([0, 1])

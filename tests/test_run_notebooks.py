@@ -1,11 +1,11 @@
-"""lib.run_notebooks: which notebooks run, in place on success, a .failed copy on failure."""
+"""lib.study.run_notebooks: which notebooks run, in place on success, a .failed copy on failure."""
 from __future__ import annotations
 
 import nbformat
 import pytest
 
-from lib import run_notebooks
-from lib.run_notebooks import main, notebooks, run_one
+from lib.study import run_notebooks
+from lib.study.run_notebooks import main, notebooks, run_one
 
 
 def write_notebook(path, *sources):

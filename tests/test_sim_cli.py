@@ -53,7 +53,6 @@ def test_bad_numbers_are_rejected(capsys, args):
 
 
 def test_drive_json(capsys):
-    pytest.importorskip("lib.control")
     code = main(["drive", "--track", "oval", "--controller", "manual", "--speed", "1.2",
                  "--laps", "1", "--start", "0.25", "--direction", "cw", "--seed", "0",
                  "--latency-ms", "40", "--json"])
@@ -68,7 +67,6 @@ def test_drive_json(capsys):
 
 
 def test_drive_text_summary(capsys):
-    pytest.importorskip("lib.control")
     code = main(["drive", "--track", "oval", "--controller", "manual", "--max-time", "2"])
     out = capsys.readouterr().out
     assert code == 0 and "ended by max_time" in out and "|CTE| mean" in out

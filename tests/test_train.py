@@ -1,4 +1,4 @@
-"""lib.train: the loss falls, resume continues bit for bit, same seed -> same weights."""
+"""lib.learning.train: the loss falls, resume continues bit for bit, same seed -> same weights."""
 from __future__ import annotations
 
 import numpy as np
@@ -8,8 +8,8 @@ from torch import nn
 from torch.utils.data import TensorDataset
 
 from lib import config
-from lib.train import last_state_path, plot_history, train_model
-from lib.checkpoint import read_checkpoint, safe_load
+from lib.learning.train import last_state_path, plot_history, train_model
+from lib.models.checkpoint import read_checkpoint, safe_load
 from lib.errors import CheckpointError
 
 HW = (8, 10)
@@ -144,7 +144,7 @@ def synthetic_logs():
 
 def test_training_split_augments_train_only():
     from lib.models import build_model
-    from lib.train import training_split
+    from lib.learning.train import training_split
 
     model = build_model("cnn", input_hw=[32, 32])
     train, val, text = training_split(synthetic_logs(), model, augment=True, seed=0)
@@ -156,7 +156,7 @@ def test_training_split_augments_train_only():
 
 
 def test_fit_real_model_resumes_bit_for_bit(tmp_path):
-    from lib.train import fit
+    from lib.learning.train import fit
 
     kw = dict(batch_size=16, progress=False)
     logs = synthetic_logs()
@@ -176,7 +176,7 @@ def test_fit_real_model_resumes_bit_for_bit(tmp_path):
 
 
 def test_profile_model_cfg_picks_the_input_size():
-    from lib.train import hyperparameters, profile_model_cfg
+    from lib.learning.train import hyperparameters, profile_model_cfg
 
     p = config.PROFILES["default"]
     assert profile_model_cfg("cnn", None, p) == {"input_hw": [p.cnn_input] * 2, "pretrained": "env"}

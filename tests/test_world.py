@@ -14,7 +14,10 @@ from lib import config
 from lib.errors import ConfigError
 from lib.sim import metrics
 from lib.sim.track import BUILTIN_TRACKS, load_track
-from lib.sim.world import DT_NS, EPOCH_NS, pure_pursuit, run_closed_loop
+from lib import data
+from lib.control.pursuit import pure_pursuit
+from lib.sim import camera as simcam
+from lib.sim.world import DT_NS, EPOCH_NS, run_closed_loop
 
 
 @pytest.mark.parametrize("name", sorted(BUILTIN_TRACKS))
@@ -138,8 +141,8 @@ def test_metrics():
 # ---- with the camera -------------------------------------------------------------------------
 @pytest.fixture
 def camera():
-    """lib.sim.camera (written by another part of the project), or skip."""
-    return pytest.importorskip("lib.sim.camera")
+    """lib.sim.camera, for the tests that render."""
+    return simcam
 
 
 def frame_controller(track):
@@ -181,7 +184,6 @@ class Recorder:
 
 @pytest.mark.parametrize("fmt,latency", [("sqlite3", 0.0), ("mcap", 40.0), ("ros1", 80.0)])
 def test_bag_round_trip(tmp_path, fmt, latency, camera):
-    data = pytest.importorskip("lib.data")
     track = load_track("oval")
     rec = Recorder(track)
     path = tmp_path / ("run.bag" if fmt == "ros1" else "run")

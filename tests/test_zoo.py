@@ -3,8 +3,10 @@ import dataclasses
 
 import pytest
 
-from lib import config, experiments, zoo
+from lib import config
+from lib.study import zoo
 from lib.errors import ConfigError
+from lib.study import recording
 
 
 def test_every_recipe_is_well_formed():
@@ -12,8 +14,8 @@ def test_every_recipe_is_well_formed():
     for key, r in zoo.RECIPES.items():
         assert r.model in MODEL_NAMES and r.data in ("sim", "real") and r.camera in ("left", "right", "both")
         if r.data == "sim":
-            names = {s.name for s in experiments.record_specs(config.PROFILES["smoke"])
-                     + experiments.fast_specs(config.PROFILES["smoke"])}
+            names = {s.name for s in recording.record_specs(config.PROFILES["smoke"])
+                     + recording.fast_specs(config.PROFILES["smoke"])}
             assert set(r.sets) <= names, key
         else:
             assert set(r.sets) <= set(zoo.REAL_FOLDERS), key
@@ -36,7 +38,7 @@ def test_checkpoint_path_is_per_profile():
 
 
 def test_ensure_trains_once_then_loads(tmp_path, monkeypatch):
-    monkeypatch.setattr(experiments, "DATA_DIR", tmp_path / "data")
+    monkeypatch.setattr(recording, "DATA_DIR", tmp_path / "data")
     monkeypatch.setattr(zoo, "RUNS_DIR", tmp_path / "runs")
     tiny = dataclasses.replace(config.PROFILES["smoke"], name="tiny", pd_train_frames=12,
                                pd_test_frames=8, human_frames=8, seq_epochs=1, seq_batch=8,
@@ -51,7 +53,7 @@ def test_ensure_trains_once_then_loads(tmp_path, monkeypatch):
 
 
 def test_test_sets_are_separate_recordings(real_root):
-    from lib import protocol
+    from lib.study import protocol
     from lib.data.dataset import check_separate
     from lib.errors import DataError
     paths = protocol.real_paths(real_root)

@@ -10,7 +10,9 @@ import math
 from pathlib import Path
 
 from lib import config
+from lib.control.pursuit import pursuit_angle
 from lib.errors import ConfigError
+from lib.sim.track import load_track
 
 
 class HumanDriver:
@@ -28,7 +30,6 @@ class HumanDriver:
         if track is None:
             raise ConfigError("HumanDriver: a track (Track, name or path) is required")
         if isinstance(track, (str, Path)):
-            from lib.sim.track import load_track
             track = load_track(track)
         lo, hi = drift_offset
         if not (0 <= lo <= hi) or lookahead <= 0 or noise < 0 or noise_tau <= 0 or drift < 0:
@@ -75,8 +76,6 @@ class HumanDriver:
 
     def __call__(self, obs) -> float:
         """Steering for an Observation (uses obs.t, obs.state x, y, yaw, v, direction), rad."""
-        from lib.sim.world import pursuit_angle
-
         st, t = obs.state, float(obs.t)
         dt = config.DT if self.t_prev is None or t <= self.t_prev else t - self.t_prev
         self.t_prev = t

@@ -562,7 +562,7 @@ def bag_info(path, image_topic=None, steering_topic=None, max_skew_s: float = 0.
 class DriveLogWriter:
     """Record a drive log (images, steering, odometry) as a ROS1 or ROS2 bag, atomically.
 
-    Topics and types are those of DESIGN.md §2. The bag is written inside a temporary folder
+    Topics and types are those of docs/REFERENCE.md (topics). The bag is written inside a temporary folder
     next to ``path`` and moved to ``path`` when the writer closes cleanly; on an exception it is
     removed. An existing ``path`` is never overwritten.
     """

@@ -181,7 +181,7 @@ class ODEBlock(nn.Module):
     """h(0) -> h(ode_time) by ``torchdiffeq.odeint`` with a fixed-step solver: (N, D) -> (N, D).
 
     The step size is passed as ``options=dict(step_size=...)``: without it a fixed-step solver
-    steps only at the requested times (DESIGN.md pitfall). The default, ode_time = step_size =
+    steps only at the requested times (docs/REFERENCE.md, pitfalls). The default, ode_time = step_size =
     0.04 s (config.DT), is one step per frame interval: Euler evaluates f once, RK4 four times
     (torchdiffeq's 3/8-rule RK4).
     """

@@ -482,3 +482,14 @@ def _glare_sprites(L: Lighting) -> list:
         spr = np.clip(L.glare * val, 0, 255).astype(np.uint8)
         out.append((np.repeat(spr[..., None], 3, axis=2), (ry, rx)))
     return out
+
+
+def camera_views(track: str = "paper", s_frac: float = 0.0, lighting: str = "constant",
+                 seed: int = 0) -> dict:
+    """The left and right ZED frames, (360, 640, 3) uint8, of a car sitting on the line at s_frac."""
+    trk = load_track(track)
+    cam = StereoCamera(trk, seed=seed)
+    x, y, yaw = trk.pose(s_frac * trk.length)
+    light = Lighting.constant() if lighting == "constant" else Lighting.sample(
+        config.make_rng(seed, "lighting"))
+    return {lens: cam.render(x, y, yaw, lens=lens, lighting=light) for lens in ("left", "right")}

@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lib.io import atomic_path
 from lib.sim import car as carmod
 
 
@@ -149,8 +150,6 @@ def animation_html(anim) -> str:
 def save_gif(anim, path, fps: float = 10.0) -> Path:
     """Write the animation as a GIF with Pillow (atomically); return the path."""
     from matplotlib.animation import PillowWriter
-
-    from lib.io import atomic_path
 
     path = Path(path)
     with atomic_path(path, ".gif") as tmp:

@@ -1,4 +1,4 @@
-"""Tracks: the JSON format of DESIGN.md §3, smoothed into a periodic curve, and its geometry.
+"""Tracks: the JSON format of docs/REFERENCE.md (track format), smoothed into a periodic curve, and its geometry.
 
 A track file is a JSON object with a closed ``centerline`` (points in metres along the red line,
 the last joining the first) and the optional keys ``lane_width``, ``line_width``,
@@ -33,7 +33,7 @@ from lib import config
 from lib.errors import TrackError
 
 DEFAULTS = {"lane_width": 0.9, "line_width": 0.05, "border_width": 0.04}
-"""Default tape geometry of DESIGN.md §3, m."""
+"""Default tape geometry of docs/REFERENCE.md (track format), m."""
 RESAMPLE_STEP = 0.01
 """Target spacing of the dense resampled centreline, m."""
 CAR_MIN_RADIUS = config.WHEELBASE / math.tan(config.STEER_LIMIT)

@@ -8,32 +8,21 @@ parsed ``argparse.Namespace`` and returning an exit code). Errors of the
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 
+from lib.cli import bench, data, drive, evaluate, train
 from lib.errors import RacecarError
 
-COMMAND_MODULES = (
-    "lib.data.cli",      # info, import-real
-    "lib.sim.cli",       # drive
-    "lib.train",         # train
-    "lib.evaluate",      # evaluate
-    "benchmarks",        # bench
-)
-"""Modules that register sub-commands, in the order of ``--help``."""
+COMMAND_MODULES = (data, drive, train, evaluate, bench)
+"""Modules that register sub-commands, in the order of ``--help``: info and import-real, drive,
+train, evaluate, bench."""
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with every available sub-command."""
     parser = argparse.ArgumentParser(prog="python -m lib", description=__doc__.splitlines()[0])
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name and name.startswith(exc.name):
-                continue  # that part of the project is not built yet
-            raise
+    for module in COMMAND_MODULES:
         module.register(subparsers)
     return parser
 

@@ -6,6 +6,9 @@ import json
 import math
 
 from lib import config
+from lib.control import make_controller
+from lib.sim.track import load_track
+from lib.sim.world import run_closed_loop
 
 
 def _number(kind, test, what: str):
@@ -57,10 +60,6 @@ def register(subparsers) -> None:
 
 def drive(args) -> int:
     """Run ``args`` (the parsed ``drive`` options); print the summary; return 0."""
-    from lib.control import make_controller
-    from lib.sim.track import load_track
-    from lib.sim.world import run_closed_loop
-
     track = load_track(args.track)
     controller = make_controller(args.controller, track=track, seed=args.seed, speed=args.speed)
     result = run_closed_loop(

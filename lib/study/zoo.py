@@ -9,9 +9,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from lib import config
+from lib import cache, config
 from lib.config import RUNS_DIR, Profile, get_profile
+from lib.data.dataset import check_separate
+from lib.data.sources import load_logs
 from lib.errors import ConfigError
+from lib.learning.train import fit
+from lib.study.recording import FAST_SETS, data_version, ensure_datasets, ensure_fast_sets
 
 
 @dataclass(frozen=True)
@@ -23,7 +27,7 @@ class Recipe:
     data: str
     """"sim" (notebook 01's recorded sets) or "real" (the authors' folders)."""
     sets: tuple
-    """Sim: set names of lib.experiments.record_specs; real: "pd" and/or "human" training folders."""
+    """Sim: set names of lib.study.recording.record_specs; real: "pd" and/or "human" training folders."""
     camera: str
     """Lenses used: "left" | "right" | "both"."""
     description: str
@@ -76,18 +80,12 @@ RECIPES = {
 """Every named model of the notebooks."""
 
 
-STATS = {"trained": 0, "loaded": 0}
-"""How many models this process trained (or resumed) and loaded complete from runs/."""
-
-
 def checkpoint_path(key: str, profile: Profile | None = None) -> Path:
     """Where the model ``key`` of ``profile`` is kept: runs/<profile>/<key>.pt.
 
     Models trained on simulated data go under runs/<profile>/sim-<data version>/, so that
     re-recorded data sets (another simulator or controller) train new models.
     """
-    from lib.experiments import data_version
-
     profile = profile or get_profile()
     folder = RUNS_DIR / profile.name
     if recipe(key).data == "sim":
@@ -107,9 +105,6 @@ def training_data(r: Recipe, profile: Profile, real_root: Path | None = None,
                   camera: str | None = None) -> list:
     """The training logs (sim DriveLogs, with the recipe's lenses or ``camera``) or folders (real paths) of a recipe."""
     if r.data == "sim":
-        from lib.evaluate import load_logs
-        from lib.experiments import FAST_SETS, ensure_datasets, ensure_fast_sets
-
         sets = ensure_datasets(profile)
         if set(r.sets) & set(FAST_SETS):
             sets = {**sets, **ensure_fast_sets(profile)}
@@ -122,24 +117,18 @@ def training_data(r: Recipe, profile: Profile, real_root: Path | None = None,
 
 def ensure(key: str, profile: Profile | None = None, real_root: Path | None = None,
            progress: bool = True):
-    """Train (or load, or resume) the model ``key``; returns lib.train's TrainResult."""
-    from lib.train import fit
-
+    """Train (or load, or resume) the model ``key``; returns lib.learning.train's TrainResult."""
     profile = profile or get_profile()
     r = recipe(key)
     data = training_data(r, profile, real_root)
     result = fit(r.model, dict(r.cfg), data, profile, checkpoint_path(key, profile),
                  camera=r.camera, progress=progress)
-    STATS["trained" if result.epochs_run else "loaded"] += 1
+    cache.count("models", hit=not result.epochs_run)   # trained (or resumed) now, or loaded
     return result
 
 
 def sim_test_logs(profile: Profile | None = None, camera: str = "left") -> list:
     """The simulated test set (notebook 01's separate PD run) with the lenses ``camera`` asks for."""
-    from lib.data.dataset import check_separate
-    from lib.evaluate import load_logs
-    from lib.experiments import ensure_datasets
-
     sets = ensure_datasets(profile or get_profile())
     check_separate(sets["pd_test"], [p for name in _ENRICHED_SIM for p in sets[name]])
     return load_logs(sets["pd_test"], camera)

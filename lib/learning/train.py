@@ -2,7 +2,7 @@
 
 :func:`train_model` trains any ``nn.Module`` mapping ``(B, T, 3, H, W) -> (B,)`` on torch
 Datasets of ``(x (T, 3, H, W) float32, y float32 rad)``. It keeps the best-validation model at
-``out`` (:mod:`lib.checkpoint` format) and, every epoch, a resumable state at
+``out`` (:mod:`lib.models.checkpoint` format) and, every epoch, a resumable state at
 ``out.with_suffix(".last.pt")`` (model, optimizer, epoch, history, best validation loss, RNG
 states), so a second call with more epochs continues where the first stopped and gives the
 same weights, bit for bit, as one uninterrupted run. :func:`fit` is the one-call recipe of the
@@ -22,12 +22,16 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch.utils.data import DataLoader
-from lib.progress import tqdm
 
 from lib import config
-from lib.checkpoint import CROP_TEXT, atomic_torch_save, plain, read_checkpoint, save_checkpoint
+from lib.data.dataset import FrameSet, TorchFrames, build_frameset, split_train_val, zscore_stats
+from lib.data.sources import load_logs
 from lib.errors import CheckpointError, ConfigError, DataError
-from lib.evaluate import metrics, predict_loader
+from lib.learning.evaluate import metrics, predict_loader
+from lib.models import build_model
+from lib.models.checkpoint import (CROP_TEXT, atomic_torch_save, plain, read_checkpoint, safe_load,
+                                   save_checkpoint)
+from lib.progress import tqdm
 
 LAST_SUFFIX = ".last.pt"
 """Suffix of the resumable training state next to the best checkpoint."""
@@ -46,7 +50,7 @@ class TrainResult:
     best_val_loss: float
     """Validation MSE of the best epoch, rad^2."""
     val_metrics: dict
-    """:func:`lib.evaluate.metrics` of the best epoch on the validation set."""
+    """:func:`lib.learning.evaluate.metrics` of the best epoch on the validation set."""
     checkpoint: Path
     last_state: Path
     epochs_run: list[int] = field(default_factory=list)
@@ -117,8 +121,6 @@ def _load_last(last: Path, fingerprint: dict) -> dict | None:
 
 def read_state(last) -> dict:
     """The resumable training state at ``last`` (a CheckpointError when unusable)."""
-    from lib.checkpoint import safe_load
-
     state = safe_load(last)
     if not isinstance(state, dict) or state.get("format") != "racecar-il-train-state":
         raise CheckpointError(f"{last}: not a racecar-il training state")
@@ -146,7 +148,7 @@ def train_model(model: torch.nn.Module, train_set, val_set, *, epochs: int, batc
                 meta: dict) -> TrainResult:
     """Train ``model`` (Adam, MSE) for ``epochs``; keep the best-validation checkpoint at ``out``.
 
-    ``meta`` holds the :func:`lib.checkpoint.save_checkpoint` fields (model_name, model_cfg,
+    ``meta`` holds the :func:`lib.models.checkpoint.save_checkpoint` fields (model_name, model_cfg,
     preprocess, and optionally label_saturation, data_description, init, profile). With
     ``resume`` a state saved for the same configuration continues from its last epoch.
     """
@@ -255,8 +257,6 @@ def profile_model_cfg(model_name: str, model_cfg: dict | None, profile: config.P
     RACECAR_RESNET18_WEIGHTS is set); sequence models: ``seq_input``, or ``stacked_input`` per
     frame when the model stacks its frames into one tall image.
     """
-    from lib.models import build_model
-
     cfg = dict(model_cfg or {})
     if model_name == "cnn":
         cfg.setdefault("input_hw", [profile.cnn_input] * 2)
@@ -275,8 +275,6 @@ def training_split(data, model, camera: str = "both", augment: bool = False, see
     The split is 85/15 by sample, seeded; brightness twins stay on one side, and the
     validation side keeps the original frames only (it measures what a test set would).
     """
-    from lib.data.dataset import FrameSet, build_frameset, split_train_val
-
     if isinstance(data, FrameSet):
         fs = data
         if tuple(fs.frames.shape[1:3]) != tuple(model.input_hw) or fs.seq_len != model.seq_len:
@@ -292,17 +290,6 @@ def training_split(data, model, camera: str = "both", augment: bool = False, see
     return train, val, text
 
 
-@contextlib.contextmanager
-def _threads(n: int):
-    """Run the block with ``n`` torch threads."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(max(1, int(n)))
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
-
-
 def fit(model_name: str, model_cfg: dict | None, data, profile: config.Profile | str | None,
         out, *, camera: str = "both", augment: bool | None = None, epochs: int | None = None,
         batch_size: int | None = None, lr: float | None = None, seed: int | None = None,
@@ -316,10 +303,6 @@ def fit(model_name: str, model_cfg: dict | None, data, profile: config.Profile |
     overridable). Real folders given as paths are capped at ``profile.real_max_frames`` per
     camera.
     """
-    from lib.data.dataset import TorchFrames, zscore_stats
-    from lib.evaluate import load_logs
-    from lib.models import build_model
-
     if not isinstance(profile, config.Profile):
         profile = config.get_profile(profile)
     seed = profile.seed if seed is None else int(seed)
@@ -327,7 +310,7 @@ def fit(model_name: str, model_cfg: dict | None, data, profile: config.Profile |
     hp.update({k: v for k, v in (("epochs", epochs), ("batch_size", batch_size), ("lr", lr))
                if v is not None})
     cfg = profile_model_cfg(model_name, model_cfg, profile)
-    with _threads(profile.threads):
+    with config.torch_threads(profile.threads):
         config.seed_everything(seed)
         model = build_model(model_name, **cfg)
         augment = (model_name == "cnn") if augment is None else augment
@@ -341,55 +324,3 @@ def fit(model_name: str, model_cfg: dict | None, data, profile: config.Profile |
                 "init": model.init, "profile": config.profile_dict(profile)}
         return train_model(model, TorchFrames(train_fs, mean, std), TorchFrames(val_fs, mean, std),
                            seed=seed, out=out, resume=resume, progress=progress, meta=meta, **hp)
-
-
-def _cmd_train(args) -> int:
-    """``python -m lib train``: fit a model on drive logs and print its validation metrics."""
-    cfg = {}
-    for flag, key, model in (("variant", "variant", "cnn_lstm"), ("mode", "mode", "cnn_node"),
-                             ("solver", "method", "cnn_node")):
-        value = getattr(args, flag)
-        if value is not None:
-            if args.model != model:
-                raise ConfigError(f"--{flag} applies to {model} only, not {args.model}")
-            cfg[key] = value
-    profile = config.get_profile(args.profile)
-    res = fit(args.model, cfg, list(args.data), profile, args.out, camera=args.camera,
-              augment=args.augment, epochs=args.epochs, seed=args.seed, resume=not args.fresh,
-              progress=not args.quiet)
-    m = res.val_metrics
-    done = f"resumed at epoch {res.resumed_from}" if res.resumed_from else "fresh start"
-    print(f"{args.model} ({profile.name} profile, {done}): best epoch {res.best_epoch}/"
-          f"{res.history[-1]['epoch']}, validation MSE {m['mse']:.3e} rad^2, RMSE "
-          f"{m['rmse_deg']:.2f} deg, {m['within_5deg']:.1f} % within 5 deg (n={m['n']})")
-    print(f"checkpoint: {res.checkpoint}  (resumable state: {res.last_state})")
-    return 0
-
-
-def register(subparsers) -> None:
-    """Add ``train`` to the command line."""
-    import argparse
-
-    from lib.evaluate import CAMERAS
-    from lib.models import MODEL_NAMES
-    from lib.models.pilotnet import NODE_MODES, ODE_METHODS, VARIANTS
-
-    p = subparsers.add_parser("train", help="train a steering model on drive logs",
-                              description="Train cnn | cnn_lstm | cnn_node on bags or real folders "
-                              "(85/15 seeded split, Adam, MSE); resumes an interrupted run.")
-    p.add_argument("--model", required=True, choices=MODEL_NAMES)
-    p.add_argument("--data", required=True, nargs="+", type=Path, metavar="BAG_OR_FOLDER")
-    p.add_argument("--out", required=True, type=Path, metavar="PATH.pt")
-    p.add_argument("--profile", choices=tuple(config.PROFILES),
-                   help="run sizes and hyper-parameters (default: $RACECAR_PROFILE or default)")
-    p.add_argument("--camera", choices=CAMERAS, default="both")
-    p.add_argument("--variant", choices=VARIANTS, help="cnn_lstm: true sequence or stacked frames")
-    p.add_argument("--solver", choices=ODE_METHODS, help="cnn_node: fixed-step ODE solver")
-    p.add_argument("--mode", choices=NODE_MODES, help="cnn_node: (a) evolved feature, (b) ODE-RNN")
-    p.add_argument("--epochs", type=int, help="override the profile's epochs")
-    p.add_argument("--seed", type=int, help="override the profile's seed")
-    p.add_argument("--augment", action=argparse.BooleanOptionalAction, default=None,
-                   help="x3 brightness augmentation of the training split (default: cnn only)")
-    p.add_argument("--fresh", action="store_true", help="ignore a saved state; train from scratch")
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
-    p.set_defaults(func=_cmd_train)

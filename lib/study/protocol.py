@@ -8,14 +8,18 @@ cached next to the checkpoint under its content hash, so a later notebook reads 
 """
 from __future__ import annotations
 
-import hashlib
-import json
 from pathlib import Path
 
 import numpy as np
 
-from lib import config
-from lib.io import atomic_write
+from lib import cache, config
+from lib.data.dataset import build_frameset, check_separate
+from lib.data.sources import load_logs
+from lib.errors import CheckpointError
+from lib.io import file_digest
+from lib.learning.evaluate import (checkpoint_frameset, constant_baseline, metrics, predict,
+                                   previous_label_baseline, sample_labels)
+from lib.models.checkpoint import load_checkpoint
 
 PAPER_NAMES = {"cnn": "CNN", "cnn_lstm": "CNN-LSTM", "cnn_node": "CNN-NODE"}
 """Model names of the paper's Table I."""
@@ -28,23 +32,12 @@ def real_paths(root: Path) -> dict:
             "test": root / config.REAL_TEST_DIR, "crossday": root / config.REAL_CROSSDAY_DIR}
 
 
-def _sha(path: Path) -> str:
-    h = hashlib.sha1()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()[:16]
-
-
 def predict_checkpoint(path, data, camera: str = "both", max_frames: int = 0,
                        progress: bool = False) -> dict:
     """Predictions of the checkpoint at ``path`` on ``data`` (paths or DriveLogs).
 
     Returns metrics (mse rad², rmse_deg, within_5deg %, n) plus ``pred`` and ``true`` (M,) rad.
     """
-    from lib.checkpoint import load_checkpoint
-    from lib.evaluate import checkpoint_frameset, load_logs, metrics, predict, sample_labels
-
     model, ckpt = load_checkpoint(path)
     logs = load_logs(data, camera, progress, max_frames)
     fs = checkpoint_frameset(ckpt, logs, camera, progress)
@@ -63,25 +56,19 @@ def evaluate_cached(path, data, key: str, camera: str = "both", max_frames: int 
     items = data if isinstance(data, (list, tuple)) else [data]
     sources = [str(getattr(x, "source", x)) + (f"#{len(x)}" if hasattr(x, "source") else "")
                for x in items]
-    key = f"{key}|{camera}|{max_frames}|" + hashlib.sha1("|".join(sources).encode()).hexdigest()[:12]
-    cache = path.with_name(path.name + ".metrics.json")
-    digest = _sha(path)
-    stored = json.loads(cache.read_text()) if cache.exists() else {}
-    if stored.get("sha") != digest:
-        stored = {"sha": digest, "results": {}}
-    hit = stored["results"].get(key)
+    store = cache.JsonCache(path.with_name(path.name + ".metrics.json"), tag=file_digest(path))
+    key = cache.content_key(key, camera, max_frames, sources)
+    hit = store.get(key)
+    cache.count("metrics", hit=hit is not None)
     if hit is None:
         r = predict_checkpoint(path, data, camera, max_frames)
         hit = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in r.items()}
-        stored["results"][key] = hit
-        atomic_write(cache, json.dumps(stored))
+        store.put({key: hit})
     return {k: (np.asarray(v, np.float32) if k in ("pred", "true") else v) for k, v in hit.items()}
 
 
 def real_results(path, root: Path, profile: config.Profile) -> dict:
     """Test (both, left, right) and cross-day results of a checkpoint on the real data."""
-    from lib.data.dataset import check_separate
-
     paths = real_paths(root)
     check_separate([paths["test"], paths["crossday"]], paths["train"])
     cap = profile.real_max_frames
@@ -103,8 +90,6 @@ def result_rows(results: dict, model: str, paper_mse: float | None = None) -> li
 
 def reference_rows(root: Path, profile: config.Profile, seq_len: int = 1) -> list[dict]:
     """The constant (training mean) and previous-true-label reference points on the real test set."""
-    from lib.evaluate import load_logs
-
     paths = real_paths(root)
     cap = profile.real_max_frames
     return logs_reference_rows(load_logs(paths["train"], "both", False, cap),
@@ -114,9 +99,6 @@ def reference_rows(root: Path, profile: config.Profile, seq_len: int = 1) -> lis
 def logs_reference_rows(train_logs: list, test_logs: list, seq_len: int = 1,
                         data: str = "test, both lenses") -> list[dict]:
     """Constant (training mean) and previous-true-label rows from training and test DriveLogs."""
-    from lib.data.dataset import build_frameset
-    from lib.evaluate import constant_baseline, previous_label_baseline, sample_labels
-
     hw = (8, 8)  # only the labels matter here
     train = build_frameset(train_logs, hw, seq_len=seq_len)
     test = build_frameset(test_logs, hw, seq_len=seq_len)
@@ -133,8 +115,6 @@ def table_one(entries: list[tuple], data, key: str, camera: str = "both",
     """Rows of Table I: every entry ``(row name, checkpoint path, paper MSE or None)`` scored on
     ``data`` (paths or DriveLogs) from its checkpoint (cached under ``key``, see
     :func:`evaluate_cached`); a missing checkpoint raises, so no row is ever filled by hand."""
-    from lib.errors import CheckpointError
-
     rows = []
     for name, path, paper in entries:
         if not Path(path).is_file():

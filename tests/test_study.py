@@ -1,4 +1,4 @@
-"""lib.experiments: grids of conditions, cached closed-loop runs, aggregation, recorded data sets."""
+"""lib.study (grids, recording, timing, diagnosis): grids of conditions, cached closed-loop runs, aggregation, recorded data sets."""
 from __future__ import annotations
 
 import dataclasses
@@ -11,14 +11,19 @@ import numpy as np
 import pytest
 import torch
 
-from lib import config, experiments
-from lib.evaluate import load_logs
-from lib.checkpoint import save_checkpoint
+from lib import config
+from lib.data.sources import load_logs
+from lib.models.checkpoint import save_checkpoint
 from lib.data import DriveLog
-from lib.experiments import (SUMMARY_KEYS, Condition, RecordSpec, aggregate, closed_loop_grid,
-                             conditions, dataset_table, first_failure, load_grid,
-                             record_set, record_specs)
+from lib.study.diagnosis import first_failure
+from lib.study.grids import SUMMARY_KEYS, Condition, aggregate, closed_loop_grid, conditions, load_grid
+from lib.study.recording import RecordSpec, dataset_table, record_set, record_specs
 from lib.models import build_model
+from lib.control import policy
+from lib.study import grids
+from lib.study import recording
+from lib.sim import camera as simcam
+from lib.study import timing
 
 SMOKE = config.PROFILES["smoke"]
 TINY = dataclasses.replace(SMOKE, pd_train_frames=10, pd_test_frames=10, human_frames=10)
@@ -101,27 +106,27 @@ def test_first_failure():
 def test_build_controller_specs():
     from lib.control.pd import PDController
 
-    pd = experiments.build_controller(("pd", {"kp": 0.3, "kd": 0.03}), None, 0, 0.6)
+    pd = grids.build_controller(("pd", {"kp": 0.3, "kd": 0.03}), None, 0, 0.6)
     assert isinstance(pd, PDController) and pd.kp == 0.3 and pd.kd == 0.03
-    assert isinstance(experiments.build_controller("pd", None, 0, 0.6), PDController)
+    assert isinstance(grids.build_controller("pd", None, 0, 0.6), PDController)
     with pytest.raises(ValueError, match="unknown controller tuple kind"):
-        experiments.build_controller(("lqr", {}), None, 0, 0.6)
+        grids.build_controller(("lqr", {}), None, 0, 0.6)
 
 
 def test_spec_key_tracks_checkpoint_content(tmp_path):
-    assert experiments._spec_key("pd") == '"pd"'
-    assert experiments._spec_key(("pd", {"kp": 1, "kd": 2})) == experiments._spec_key(
+    assert grids._spec_key("pd") == '"pd"'
+    assert grids._spec_key(("pd", {"kp": 1, "kd": 2})) == grids._spec_key(
         ["pd", {"kd": 2, "kp": 1}])
     ckpt = tmp_path / "m.pt"
-    assert experiments._spec_key(f"model:{ckpt}") == "model:m.pt:missing"
+    assert grids._spec_key(f"model:{ckpt}") == "model:m.pt:missing"
     ckpt.write_bytes(b"one")
-    k1 = experiments._spec_key(f"model:{ckpt}")
+    k1 = grids._spec_key(f"model:{ckpt}")
     ckpt.write_bytes(b"two")
-    assert experiments._spec_key(f"model:{ckpt}") not in (k1, "model:m.pt:missing")
+    assert grids._spec_key(f"model:{ckpt}") not in (k1, "model:m.pt:missing")
 
 
 def test_closed_loop_grid_runs_then_reads_its_cache(tmp_path, monkeypatch):
-    monkeypatch.setattr(experiments, "RUNS_DIR", tmp_path)
+    monkeypatch.setattr(grids, "RUNS_DIR", tmp_path)
     kw = dict(conds=[FAST], profile=SMOKE, track="oval", laps=1, workers=1, progress=False)
     rows = closed_loop_grid("manual", "Human", **kw)
     assert len(rows) == 1
@@ -133,12 +138,12 @@ def test_closed_loop_grid_runs_then_reads_its_cache(tmp_path, monkeypatch):
     assert r["laps_completed"] == 1 and r["ended"] == "laps" and r["off_track"] == 0
     assert r["frames"] > 0 and 0 < r["mean_abs_cte_m"] <= r["max_abs_cte_m"]
     cache = tmp_path / "closed_loop" / "Human-smoke.json"
-    assert cache.exists() and list(json.loads(cache.read_text())["runs"].values()) == rows
+    assert cache.exists() and list(json.loads(cache.read_text())["entries"].values()) == rows
     assert not list(cache.parent.glob(".*.tmp"))
 
     # the same call again: read back, nothing is run
-    monkeypatch.setattr(experiments, "run_condition", boom)
-    monkeypatch.setattr(experiments, "_run_star", boom)
+    monkeypatch.setattr(grids, "run_condition", boom)
+    monkeypatch.setattr(grids, "_run_star", boom)
     assert closed_loop_grid("manual", "Human", **kw) == rows
     assert load_grid("Human", SMOKE) == rows
     assert load_grid("Nobody", SMOKE) is None
@@ -154,18 +159,18 @@ def test_closed_loop_grid_runs_then_reads_its_cache(tmp_path, monkeypatch):
     with pytest.raises(AssertionError, match="ran again"):
         closed_loop_grid("pd", "Human", **kw)
     with pytest.raises(AssertionError, match="ran again"):
-        closed_loop_grid("manual", "Human", **{**kw, "cache": False})
+        closed_loop_grid("manual", "Human", **{**kw, "use_cache": False})
     # the cache file survived the misses (they raised before writing)
-    assert list(json.loads(cache.read_text())["runs"].values()) == rows
+    assert list(json.loads(cache.read_text())["entries"].values()) == rows
 
 
 def test_closed_loop_grid_runs_only_missing_conditions(tmp_path, monkeypatch):
-    monkeypatch.setattr(experiments, "RUNS_DIR", tmp_path)
+    monkeypatch.setattr(grids, "RUNS_DIR", tmp_path)
     kw = dict(profile=SMOKE, track="oval", laps=1, workers=1, progress=False)
     first = closed_loop_grid("manual", "Human", conds=[FAST], **kw)
     calls = []
-    real = experiments._run_star
-    monkeypatch.setattr(experiments, "_run_star", lambda job: calls.append(job[1]) or real(job))
+    real = grids._run_star
+    monkeypatch.setattr(grids, "_run_star", lambda job: calls.append(job[1]) or real(job))
     other = dataclasses.replace(FAST, start=0.5)
     both = closed_loop_grid("manual", "Human", conds=[FAST, other], **kw)
     assert calls == [other] and both[0] == first[0] and both[1]["start"] == 0.5
@@ -179,8 +184,8 @@ def test_gain_sweep_grid(monkeypatch):
         calls.append((spec, label, conds, track, laps))
         return [{"speed": c.speed, "laps_completed": laps} for c in conds]
 
-    monkeypatch.setattr(experiments, "closed_loop_grid", fake)
-    rows = experiments.gain_sweep(profile=SMOKE, track="oval", workers=1)
+    monkeypatch.setattr(grids, "closed_loop_grid", fake)
+    rows = grids.gain_sweep(profile=SMOKE, track="oval", workers=1)
     gains = SMOKE.sweep_gains
     assert [c[0] for c in calls] == [("pd", {"kp": kp, "kd": kd}) for kp in gains for kd in gains]
     assert calls[0][1] == f"sweep_kp{gains[0]}_kd{gains[0]}"
@@ -226,22 +231,22 @@ def test_record_set_pd_gives_exact_frames(tmp_path):
 
 
 def test_ensure_datasets_records_once(tmp_path, monkeypatch):
-    monkeypatch.setattr(experiments, "DATA_DIR", tmp_path)
+    monkeypatch.setattr(recording, "DATA_DIR", tmp_path)
     calls = []
-    real = experiments.record_set
+    real = recording.record_set
 
     def counting(spec, folder, track="paper", speed=config.SPEED_LOW):
         calls.append(spec.name)
         return real(spec, folder, track, speed)
 
-    monkeypatch.setattr(experiments, "record_set", counting)
-    sets = experiments.ensure_datasets(TINY, track="oval")
+    monkeypatch.setattr(recording, "record_set", counting)
+    sets = recording.ensure_datasets(TINY, track="oval")
     assert list(sets) == ["pd_train", "pd_test", "human_ccw", "human_cw"] == calls
     root = tmp_path / "smoke"
     manifest = json.loads((root / "manifest.json").read_text())
-    assert manifest["spec"]["track"] == "oval"
-    assert manifest["spec"]["specs"] == [dataclasses.asdict(s) for s in record_specs(TINY)]
-    assert manifest["sets"] == {k: [str(p.relative_to(root)) for p in v] for k, v in sets.items()}
+    assert manifest["tag"]["track"] == "oval"
+    assert manifest["tag"]["specs"] == [dataclasses.asdict(s) for s in record_specs(TINY)]
+    assert manifest["entries"] == {k: [str(p.relative_to(root)) for p in v] for k, v in sets.items()}
     assert not list(root.glob(".*.tmp"))
     for name, paths in sets.items():
         assert paths and all(p.exists() and p.parent == root / name for p in paths)
@@ -249,26 +254,26 @@ def test_ensure_datasets_records_once(tmp_path, monkeypatch):
         assert np.sum(log.camera == "left") == 10 and np.sum(log.camera == "right") == 10
 
     # second call: read from the manifest, nothing recorded
-    monkeypatch.setattr(experiments, "record_set", boom)
-    assert experiments.ensure_datasets(TINY, track="oval") == sets
+    monkeypatch.setattr(recording, "record_set", boom)
+    assert recording.ensure_datasets(TINY, track="oval") == sets
 
     # a changed spec, a changed track, a missing bag or force: recorded again
-    monkeypatch.setattr(experiments, "record_set", counting)
+    monkeypatch.setattr(recording, "record_set", counting)
     calls.clear()
     bigger = dataclasses.replace(TINY, human_frames=12)
-    sets2 = experiments.ensure_datasets(bigger, track="oval")
+    sets2 = recording.ensure_datasets(bigger, track="oval")
     assert calls == ["pd_train", "pd_test", "human_ccw", "human_cw"]
     (log,) = load_logs(sets2["human_cw"][:1])
     assert np.sum(log.camera == "left") == 12
-    assert json.loads((root / "manifest.json").read_text())["spec"]["specs"][3]["frames"] == 12
+    assert json.loads((root / "manifest.json").read_text())["tag"]["specs"][3]["frames"] == 12
     calls.clear()
-    experiments.ensure_datasets(bigger, track="oval")
+    recording.ensure_datasets(bigger, track="oval")
     assert calls == []
     shutil.rmtree(sets2["pd_test"][0])
-    experiments.ensure_datasets(bigger, track="oval")
+    recording.ensure_datasets(bigger, track="oval")
     assert len(calls) == 4 and sets2["pd_test"][0].exists()
     calls.clear()
-    experiments.ensure_datasets(bigger, track="oval", force=True)
+    recording.ensure_datasets(bigger, track="oval", force=True)
     assert len(calls) == 4
 
 
@@ -299,7 +304,7 @@ def test_dataset_table_by_hand():
 
 
 def test_camera_views_shapes():
-    views = experiments.camera_views("oval", s_frac=0.3)
+    views = simcam.camera_views("oval", s_frac=0.3)
     assert set(views) == {"left", "right"}
     assert all(v.shape == (config.FRAME_H, config.FRAME_W, 3) and v.dtype == np.uint8
                for v in views.values())
@@ -314,7 +319,7 @@ def test_policy_latency_ms(tmp_path):
     ckpt = save_checkpoint(tmp_path / "m.pt", model, model_name="cnn_lstm", model_cfg=model.cfg,
                            preprocess=pre)
     before = torch.get_num_threads()
-    lat = experiments.policy_latency_ms(ckpt, n=12, track="oval", threads=1)
+    lat = timing.policy_latency_ms(ckpt, n=12, track="oval", threads=1)
     assert torch.get_num_threads() == before  # restored
     assert set(lat) == {"mean_ms", "median_ms", "p95_ms", "budget_ms", "threads"}
     for k in ("mean_ms", "median_ms", "p95_ms"):
@@ -323,26 +328,25 @@ def test_policy_latency_ms(tmp_path):
     assert lat["budget_ms"] == pytest.approx(1000 * config.DT) == pytest.approx(40.0)
     assert lat["threads"] == 1
     # measured once per checkpoint: read back (nothing runs), re-measured when the weights change
-    import lib.evaluate
-    real = lib.evaluate.ModelPolicy.from_checkpoint
-    lib.evaluate.ModelPolicy.from_checkpoint = boom
+    real = policy.ModelPolicy.from_checkpoint
+    policy.ModelPolicy.from_checkpoint = boom
     try:
-        assert experiments.policy_latency_ms(ckpt, n=12, track="oval", threads=1) == lat
+        assert timing.policy_latency_ms(ckpt, n=12, track="oval", threads=1) == lat
         with pytest.raises(AssertionError):
-            experiments.policy_latency_ms(ckpt, n=13, track="oval", threads=1)  # another key
+            timing.policy_latency_ms(ckpt, n=13, track="oval", threads=1)  # another key
         with torch.no_grad():
             model.fc.bias += 1.0
         save_checkpoint(ckpt, model, model_name="cnn_lstm", model_cfg=model.cfg, preprocess=pre)
         with pytest.raises(AssertionError):
-            experiments.policy_latency_ms(ckpt, n=12, track="oval", threads=1)
+            timing.policy_latency_ms(ckpt, n=12, track="oval", threads=1)
     finally:
-        lib.evaluate.ModelPolicy.from_checkpoint = real
-    assert experiments.policy_latency_ms(ckpt, n=12, track="oval", threads=1, cache=False)["threads"] == 1
+        policy.ModelPolicy.from_checkpoint = real
+    assert timing.policy_latency_ms(ckpt, n=12, track="oval", threads=1, use_cache=False)["threads"] == 1
 
 
 def test_grid_cache_file_name_is_safe_for_any_label(tmp_path, monkeypatch):
-    monkeypatch.setattr(experiments, "RUNS_DIR", tmp_path)
-    path = experiments._grid_path("PD (paper's /Ts)", config.PROFILES["smoke"])
+    monkeypatch.setattr(grids, "RUNS_DIR", tmp_path)
+    path = grids._grid_path("PD (paper's /Ts)", config.PROFILES["smoke"])
     assert path.parent == tmp_path / "closed_loop" and "/" not in path.name
     assert path.name.endswith("-smoke.json")
 
@@ -354,7 +358,7 @@ def test_export_timings_checks_and_times_both_exports(tmp_path):
            "seq_len": model.seq_len}
     ckpt = save_checkpoint(tmp_path / "node.pt", model, model_name="cnn_node", model_cfg=model.cfg,
                            preprocess=pre)
-    row = experiments.export_timings(ckpt, tmp_path / "exports", n=5)
+    row = timing.export_timings(ckpt, tmp_path / "exports", n=5)
     assert (tmp_path / "exports" / "node.torchscript.pt").is_file()
     assert (tmp_path / "exports" / "node.onnx").is_file()
     assert row["torchscript_max_diff"] <= 1e-5 and row["onnx_max_diff"] <= 1e-5
@@ -364,28 +368,28 @@ def test_export_timings_checks_and_times_both_exports(tmp_path):
 
 
 def test_compare_controllers_labels_and_latency(tmp_path, monkeypatch):
-    monkeypatch.setattr(experiments, "RUNS_DIR", tmp_path)
+    monkeypatch.setattr(grids, "RUNS_DIR", tmp_path)
     seen = []
-    monkeypatch.setattr(experiments, "closed_loop_grid",
+    monkeypatch.setattr(grids, "closed_loop_grid",
                         lambda spec, label, conds, profile=None, latency_ms=0, **kw:
                         seen.append((spec, label, latency_ms)) or [{"controller": label}])
-    monkeypatch.setattr(experiments, "policy_latency_ms", lambda path: {"mean_ms": 2.34})
-    rows = experiments.compare_controllers({"PD": "pd", "Net": tmp_path / "m.pt"}, [FAST], SMOKE)
+    monkeypatch.setattr(grids, "policy_latency_ms", lambda path: {"mean_ms": 2.34})
+    rows = grids.compare_controllers({"PD": "pd", "Net": tmp_path / "m.pt"}, [FAST], SMOKE)
     assert rows == [{"controller": "PD"}, {"controller": "Net"}]
     assert seen == [("pd", "PD", config.PD_LATENCY_MS), (f"model:{tmp_path / 'm.pt'}", "Net", 2.3)]
 
 
 def test_fast_sets_are_separate_and_leave_the_data_version(tmp_path, monkeypatch):
-    monkeypatch.setattr(experiments, "DATA_DIR", tmp_path)
-    version = experiments.data_version(TINY, track="oval")
-    sets = experiments.ensure_fast_sets(TINY, track="oval")
-    assert list(sets) == list(experiments.FAST_SETS)
+    monkeypatch.setattr(recording, "DATA_DIR", tmp_path)
+    version = recording.data_version(TINY, track="oval")
+    sets = recording.ensure_fast_sets(TINY, track="oval")
+    assert list(sets) == list(recording.FAST_SETS)
     manifest = json.loads((tmp_path / "smoke" / "fast" / "manifest.json").read_text())
-    assert manifest["spec"]["speed"] == config.SPEED_HIGH
+    assert manifest["tag"]["speed"] == config.SPEED_HIGH
     for name, paths in sets.items():
         (log,) = load_logs(paths[:1])
         assert np.sum(log.camera == "left") == 5              # human_frames / 2
         assert paths[0].parent == tmp_path / "smoke" / "fast" / name
-    assert experiments.data_version(TINY, track="oval") == version
-    monkeypatch.setattr(experiments, "record_set", boom)      # read back from its manifest
-    assert experiments.ensure_fast_sets(TINY, track="oval") == sets
+    assert recording.data_version(TINY, track="oval") == version
+    monkeypatch.setattr(recording, "record_set", boom)      # read back from its manifest
+    assert recording.ensure_fast_sets(TINY, track="oval") == sets

@@ -18,6 +18,7 @@ import numpy as np
 
 from lib import config
 from lib.data.bags import FORMATS, DriveLogWriter, read_drive_log
+from lib.data.real import read_real_folder
 
 GOAL_RAW_READ_FPS = 2000
 """Target of read + pair for raw bgr8 frames on one core, frames/s."""
@@ -87,8 +88,6 @@ def main(args) -> int:
           f"{GOAL_RAW_READ_FPS} per core: {'met' if cpu >= GOAL_RAW_READ_FPS else 'NOT met'}")
     root = config.real_data_root()
     if root is not None:
-        from lib.data.real import read_real_folder
-
         folders = [*config.REAL_TRAIN_DIRS, config.REAL_TEST_DIR, config.REAL_CROSSDAY_DIR]
         t0 = time.perf_counter()
         total = sum(len(read_real_folder(root / f, threads=threads)) for f in folders)

@@ -9,6 +9,10 @@ from __future__ import annotations
 import time
 
 from lib import config
+from lib.sim.car import Car
+from lib.sim.track import load_track
+from lib.control.pursuit import pure_pursuit
+from lib.sim.world import camera_for, run_closed_loop
 
 GOALS = {"physics": None, "physics + left camera": 625.0, "physics + stereo + varied lighting": 375.0}
 """Steps/s each case should reach (None: no goal)."""
@@ -18,8 +22,6 @@ class _Pursuit:
     """Pure pursuit that asks the world for ``cameras`` (it ignores the frames)."""
 
     def __init__(self, track, cameras: tuple):
-        from lib.sim.world import pure_pursuit
-
         self.pp, self.cameras = pure_pursuit(track), cameras
 
     def __call__(self, obs) -> float:
@@ -28,8 +30,6 @@ class _Pursuit:
 
 def _physics_substeps(n: int) -> float:
     """Microseconds per physics substep (servo + tyres + pymunk step)."""
-    from lib.sim.car import Car
-
     car = Car(0.0, 0.0, 0.0, config.SPEED_HIGH)
     car.command(0.1)
     t0 = time.perf_counter()
@@ -42,9 +42,6 @@ def main(args) -> int:
     """Time the three cases for ``args.frames`` control steps each (default 500); print a table."""
     import cv2
     import torch
-
-    from lib.sim.track import load_track
-    from lib.sim.world import camera_for, run_closed_loop
 
     threads = int(getattr(args, "threads", 1) or 1)
     torch.set_num_threads(threads)

@@ -9,9 +9,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from lib.progress import tqdm
 
 from lib import config
+from lib.control.lane import detect_line, real_to_frame
+from lib.progress import tqdm
 
 
 def detect_errors(images, progress: bool = True) -> tuple[np.ndarray, np.ndarray]:
@@ -20,8 +21,6 @@ def detect_errors(images, progress: bool = True) -> tuple[np.ndarray, np.ndarray
     Frames may be 640x360 ZED frames or the real data's 224x224 crops, which are put back at
     rows 180:360 of a 640x360 frame first (:func:`lib.control.lane.real_to_frame`).
     """
-    from lib.control.lane import detect_line, real_to_frame
-
     errors = np.full(len(images), np.nan)
     for i, img in enumerate(tqdm(images, desc="detecting the line", disable=not progress)):
         if img.shape[:2] == (config.REAL_SIZE, config.REAL_SIZE):

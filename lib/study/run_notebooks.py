@@ -1,6 +1,6 @@
 """The main job: execute every notebook in ``notebooks/`` in order, saving each in place.
 
-``python -m lib.run_notebooks [--profile NAME] [NOTEBOOK ...]``. The profile is passed to the
+``python -m lib.study.run_notebooks [--profile NAME] [NOTEBOOK ...]``. The profile is passed to the
 kernels through ``RACECAR_PROFILE``; figures and tables land in ``reports/`` as the notebooks
 write them. A notebook that fails is saved with its error under ``<name>.failed.ipynb`` and the
 job stops with exit code 1; the committed notebook is left as it was.

@@ -11,6 +11,9 @@ import cv2
 import numpy as np
 
 from lib import config
+from lib.data.dataset import to_real_format
+from lib.errors import DataError
+from lib.sim.camera import CAM_X, Lighting, StereoCamera
 
 REAL_FOLDER = config.REAL_TRAIN_DIRS[0]
 """The real folder shown (PD-driven, both lenses), relative to the real data root."""
@@ -18,15 +21,11 @@ REAL_FOLDER = config.REAL_TRAIN_DIRS[0]
 
 def _to_real_format(frame: np.ndarray) -> np.ndarray:
     """640x360 -> 224x224 exactly as the authors did (lib.data.dataset.to_real_format)."""
-    from lib.data.dataset import to_real_format
-
     return to_real_format(frame)
 
 
 def real_frames(real_root, n: int = 4, lens: str = "left") -> list[tuple[str, np.ndarray]]:
     """``n`` real frames of ``lens`` spread evenly over the PD folder -> [(file name, 224x224 BGR)]."""
-    from lib.errors import DataError
-
     folder = Path(real_root) / REAL_FOLDER
     files = sorted(folder.glob(f"*_{lens}.jpg"))
     if not files:
@@ -45,8 +44,6 @@ def sim_frames(track="paper", n: int = 4, lens: str = "left", lighting: str = "c
                offsets=(0.08, -0.05, 0.12, -0.1, 0.0, 0.06)):
     """``n`` simulated frames along ``track`` (left of centre by ``offsets`` m, a small heading
     error) -> [(caption, 224x224 BGR)]. ``lighting``: "constant" or "varied" (one draw per frame)."""
-    from lib.sim.camera import CAM_X, Lighting, StereoCamera
-
     cam = StereoCamera(track, seed=seed)
     t = cam.track
     rng = config.make_rng(seed, "compare")

@@ -15,7 +15,10 @@ from torch import nn
 from torchdiffeq import odeint
 
 from lib import config
+from lib.data.dataset import TorchFrames
 from lib.errors import ConfigError
+from lib.learning.evaluate import checkpoint_frameset
+from lib.models.checkpoint import load_checkpoint
 
 F_EVALS = {"euler": 1, "rk4": 4}
 """Evaluations of f per step of each solver."""
@@ -104,10 +107,6 @@ def euler_rk4_gap(func: nn.Module, h0: torch.Tensor, t1: float = config.DT) -> d
 def trained_gap(checkpoint, logs, n: int = 256) -> dict:
     """:func:`euler_rk4_gap` of a trained CNN-NODE's ODE function on the features it really
     starts from: the trunk features of the first ``n`` samples of ``logs`` (mode (a)), in float64."""
-    from lib.checkpoint import load_checkpoint
-    from lib.evaluate import checkpoint_frameset
-    from lib.data.dataset import TorchFrames
-
     model, ckpt = load_checkpoint(checkpoint, expect_model="cnn_node")
     model.eval()
     fs = checkpoint_frameset(ckpt, logs, "both")

@@ -15,7 +15,7 @@ import torch
 
 from lib import config
 from lib.models import build_model, count_flops
-from lib.report import markdown_table
+from lib.study.report import markdown_table
 
 DEFAULT_FRAMES = 40
 """Timed calls per row when ``--frames`` is not given (after 5 warm-up calls)."""

@@ -1,4 +1,4 @@
-"""Notebook-level figures: every figure has labelled axes with units and goes out via lib.report."""
+"""Notebook-level figures: every figure has labelled axes with units and goes out via lib.study.report."""
 from __future__ import annotations
 
 import math
@@ -8,6 +8,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from lib import config
+from lib.data.dataset import brightness, resize_frame, to_real_format
 
 
 def rgb(img: np.ndarray) -> np.ndarray:
@@ -123,8 +124,6 @@ def error_signals(e: np.ndarray, labels: np.ndarray, dt: float = config.DT, n: i
 
 def augmentation_examples(frame: np.ndarray, size_hw, delta: int = config.BRIGHTNESS_DELTA):
     """A 640x360 frame, its 224x224 crop, the model input, and the brighter and darker copies."""
-    from lib.data.dataset import brightness, resize_frame, to_real_format
-
     crop = to_real_format(frame)
     small = resize_frame(crop, size_hw)
     images = [frame, crop, small, brightness(small, delta), brightness(small, -delta)]
@@ -138,7 +137,7 @@ def solver_example(times, exact, trajectories: dict, error_rows: dict, dt: float
     against step size for each example (log-log), one frame interval marked.
 
     ``exact`` (K,) and ``trajectories`` {method: (K,)} are sampled at ``times`` (s);
-    ``error_rows`` {example name: rows of lib.odes.solver_errors}.
+    ``error_rows`` {example name: rows of lib.study.odes.solver_errors}.
     """
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4.2))
     ax1.plot(times, exact, color="k", lw=2, label="exact")
@@ -172,7 +171,7 @@ def solver_example(times, exact, trajectories: dict, error_rows: dict, dt: float
 def closed_loop_summary(rows: list[dict], order: list[str] | None = None):
     """Bars per controller and speed: share of runs completing every lap, and mean |CTE| (cm).
 
-    ``rows`` are lib.experiments.aggregate rows grouped by ("controller", "speed").
+    ``rows`` are lib.study.grids.aggregate rows grouped by ("controller", "speed").
     """
     order = order or list(dict.fromkeys(r["controller"] for r in rows))
     speeds = sorted({r["speed"] for r in rows})

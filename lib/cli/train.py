@@ -1,0 +1,58 @@
+"""``python -m lib train``: fit a model on drive logs and print its validation metrics."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from lib import config
+from lib.data.sources import CAMERAS
+from lib.errors import ConfigError
+from lib.learning.train import fit
+from lib.models import MODEL_NAMES
+from lib.models.pilotnet import NODE_MODES, ODE_METHODS, VARIANTS
+
+
+def _cmd_train(args) -> int:
+    """``python -m lib train``: fit a model on drive logs and print its validation metrics."""
+    cfg = {}
+    for flag, key, model in (("variant", "variant", "cnn_lstm"), ("mode", "mode", "cnn_node"),
+                             ("solver", "method", "cnn_node")):
+        value = getattr(args, flag)
+        if value is not None:
+            if args.model != model:
+                raise ConfigError(f"--{flag} applies to {model} only, not {args.model}")
+            cfg[key] = value
+    profile = config.get_profile(args.profile)
+    res = fit(args.model, cfg, list(args.data), profile, args.out, camera=args.camera,
+              augment=args.augment, epochs=args.epochs, seed=args.seed, resume=not args.fresh,
+              progress=not args.quiet)
+    m = res.val_metrics
+    done = f"resumed at epoch {res.resumed_from}" if res.resumed_from else "fresh start"
+    print(f"{args.model} ({profile.name} profile, {done}): best epoch {res.best_epoch}/"
+          f"{res.history[-1]['epoch']}, validation MSE {m['mse']:.3e} rad^2, RMSE "
+          f"{m['rmse_deg']:.2f} deg, {m['within_5deg']:.1f} % within 5 deg (n={m['n']})")
+    print(f"checkpoint: {res.checkpoint}  (resumable state: {res.last_state})")
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add ``train`` to the command line."""
+    p = subparsers.add_parser("train", help="train a steering model on drive logs",
+                              description="Train cnn | cnn_lstm | cnn_node on bags or real folders "
+                              "(85/15 seeded split, Adam, MSE); resumes an interrupted run.")
+    p.add_argument("--model", required=True, choices=MODEL_NAMES)
+    p.add_argument("--data", required=True, nargs="+", type=Path, metavar="BAG_OR_FOLDER")
+    p.add_argument("--out", required=True, type=Path, metavar="PATH.pt")
+    p.add_argument("--profile", choices=tuple(config.PROFILES),
+                   help="run sizes and hyper-parameters (default: $RACECAR_PROFILE or default)")
+    p.add_argument("--camera", choices=CAMERAS, default="both")
+    p.add_argument("--variant", choices=VARIANTS, help="cnn_lstm: true sequence or stacked frames")
+    p.add_argument("--solver", choices=ODE_METHODS, help="cnn_node: fixed-step ODE solver")
+    p.add_argument("--mode", choices=NODE_MODES, help="cnn_node: (a) evolved feature, (b) ODE-RNN")
+    p.add_argument("--epochs", type=int, help="override the profile's epochs")
+    p.add_argument("--seed", type=int, help="override the profile's seed")
+    p.add_argument("--augment", action=argparse.BooleanOptionalAction, default=None,
+                   help="x3 brightness augmentation of the training split (default: cnn only)")
+    p.add_argument("--fresh", action="store_true", help="ignore a saved state; train from scratch")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=_cmd_train)

@@ -1,0 +1,162 @@
+"""The simulated data sets: how each is recorded, and recording them when missing or stale.
+
+:func:`ensure_datasets` returns the profile's sets as bags under ``data/<profile>/``; a manifest
+(:class:`lib.cache.JsonCache`) holds the specs and a hash of the simulator and controller code,
+and when either changes the sets are recorded again.
+"""
+from __future__ import annotations
+
+import shutil
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lib import cache, config
+from lib.config import DATA_DIR, Profile, get_profile
+from lib.progress import tqdm
+from lib.sim.track import load_track
+from lib.sim.world import run_closed_loop
+from lib.study.grids import build_controller
+
+
+@dataclass(frozen=True)
+class RecordSpec:
+    """How one simulated data set is recorded."""
+
+    name: str
+    """Set name (folder under data/<profile>/)."""
+    controller: str
+    """Controller spec: "pd" (the authors' PD on the left lens) or "manual" (human-like)."""
+    frames: int
+    """Frames per camera to record (several runs if a run ends early)."""
+    direction: str
+    """"ccw" or "cw"."""
+    start: float
+    """Start of the first run, fraction of the arc length."""
+    seed: int
+    """Seed of the runs (each further run adds 1)."""
+
+
+def data_version(profile: Profile | None = None, track: str = "paper") -> str:
+    """A hash of what decides the recorded data sets (specs, track, simulator code)."""
+    specs = [asdict(s) for s in record_specs(profile)]
+    return cache.content_key(specs, track, cache.code_version(RECORDING_CODE), length=10)
+
+
+def record_specs(profile: Profile | None = None) -> list[RecordSpec]:
+    """The data sets of notebook 01: PD train and test (separate runs), human laps both ways."""
+    p = profile or get_profile()
+    s = p.seed
+    return [RecordSpec("pd_train", "pd", p.pd_train_frames, "ccw", 0.0, s + 100),
+            RecordSpec("pd_test", "pd", p.pd_test_frames, "ccw", 0.5, s + 200),
+            RecordSpec("human_ccw", "manual", p.human_frames, "ccw", 0.25, s + 300),
+            RecordSpec("human_cw", "manual", p.human_frames, "cw", 0.75, s + 400)]
+
+
+RECORDING_CODE = ("sim", "control", "config.py", "data")
+"""Parts of lib whose change makes recorded data stale."""
+
+
+def record_set(spec: RecordSpec, folder: Path, track: str = "paper",
+               speed: float = config.SPEED_LOW) -> list[Path]:
+    """Record ``spec`` into ``folder`` as one bag per run until ``spec.frames`` are recorded."""
+    trk = load_track(track)
+    latency = config.PD_LATENCY_MS if spec.controller == "pd" else 0.0
+    folder.mkdir(parents=True, exist_ok=True)
+    bags, total, run = [], 0, 0
+    while total < spec.frames:
+        if run >= 20:
+            raise RuntimeError(f"{spec.name}: only {total} of {spec.frames} frames after 20 runs")
+        seed = spec.seed + run
+        controller = build_controller(spec.controller, trk, seed, speed)
+        path = folder / f"{spec.name}_{run:02d}"
+        remaining = spec.frames - total
+        # the recorder pairs each image with the latest command stamped at or before it: with a
+        # latency the first image of a run has none, so ask for one step more
+        unpaired = 1 if latency > 0 else 0
+        result = run_closed_loop(controller, track=trk, speed=speed, laps=10_000,
+                                 start=(spec.start + 0.37 * run) % 1.0, direction=spec.direction,
+                                 lighting="constant", seed=seed, latency_ms=latency,
+                                 actuation_ms=config.ACTUATION_MS, record=path,
+                                 max_time_s=(remaining - 1 + unpaired) * config.DT,
+                                 record_compressed=True)
+        total += int(result.summary["frames"]) - unpaired
+        bags.append(path)
+        run += 1
+    return bags
+
+
+def ensure_datasets(profile: Profile | None = None, track: str = "paper",
+                    force: bool = False) -> dict[str, list[Path]]:
+    """The simulated data sets of the profile: {set name: [bag paths]}, recorded if missing or stale.
+
+    A manifest ``data/<profile>/manifest.json`` holds the specs and a hash of the simulator and
+    controller code; when either changes, the sets are recorded again.
+    """
+    profile = profile or get_profile()
+    return _ensure_sets(DATA_DIR / profile.name, record_specs(profile), track,
+                        config.SPEED_LOW, force)
+
+
+FAST_SETS = ("human_ccw_fast", "human_cw_fast")
+"""Names of the extra human sets driven at 1.2 m/s (notebook 04's last section)."""
+
+
+def fast_specs(profile: Profile | None = None) -> list[RecordSpec]:
+    """Human-like laps at 1.2 m/s, both directions: human_frames / 2 frames each, the same
+    distance as the 0.6 m/s human sets (one 21.3 m lap at 1.2 m/s is 444 frames)."""
+    p = profile or get_profile()
+    n = max(1, int(round(p.human_frames / 2)))
+    return [RecordSpec("human_ccw_fast", "manual", n, "ccw", 0.25, p.seed + 500),
+            RecordSpec("human_cw_fast", "manual", n, "cw", 0.75, p.seed + 600)]
+
+
+def ensure_fast_sets(profile: Profile | None = None, track: str = "paper",
+                     force: bool = False) -> dict[str, list[Path]]:
+    """The human sets at 1.2 m/s under ``data/<profile>/fast/`` (own manifest; recorded if
+    missing or stale). They are not part of :func:`record_specs`, so adding them leaves the
+    data version, and every model trained without them, unchanged."""
+    profile = profile or get_profile()
+    return _ensure_sets(DATA_DIR / profile.name / "fast", fast_specs(profile), track,
+                        config.SPEED_HIGH, force)
+
+
+def _ensure_sets(root: Path, specs: list[RecordSpec], track: str, speed: float,
+                 force: bool) -> dict[str, list[Path]]:
+    """Record ``specs`` at ``speed`` under ``root`` unless its manifest says they are current."""
+    want = {"track": track, "code": cache.code_version(RECORDING_CODE),
+            "specs": [asdict(s) for s in specs]}
+    if speed != config.SPEED_LOW:
+        want["speed"] = speed
+    manifest = cache.JsonCache(root / "manifest.json", tag=want)
+    have = {} if force else manifest.entries()
+    if have and all((root / p).exists() for ps in have.values() for p in ps):
+        cache.count("datasets", hit=True)
+        return {k: [root / p for p in v] for k, v in have.items()}
+    cache.count("datasets", hit=False)
+    if root.exists():
+        shutil.rmtree(root)
+    sets = {}
+    for spec in tqdm(specs, desc="recording data sets"):
+        sets[spec.name] = record_set(spec, root / spec.name, track, speed)
+    manifest.replace({k: [str(p.relative_to(root)) for p in v] for k, v in sets.items()})
+    return sets
+
+
+def dataset_table(sets: dict[str, list]) -> list[dict]:
+    """One row per set of DriveLogs: runs, frames per camera, duration, label statistics."""
+    rows = []
+    for name, logs in sets.items():
+        steer = np.concatenate([lg.steering for lg in logs])
+        cams = np.concatenate([lg.camera for lg in logs])
+        n_left = int(np.sum(cams == "left"))
+        dur = sum((lg.stamps_ns.max() - lg.stamps_ns.min()) / 1e9 for lg in logs
+                  if len(lg.stamps_ns))
+        rows.append({"set": name, "runs": len(logs), "frames_left": n_left,
+                     "frames_right": int(np.sum(cams == "right")), "duration_s": round(dur, 1),
+                     "label_mean_rad": float(steer.mean()), "label_std_rad": float(steer.std()),
+                     "label_min_rad": float(steer.min()), "label_max_rad": float(steer.max())})
+    return rows
+
+
