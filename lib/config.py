@@ -23,12 +23,29 @@ from lib.errors import ConfigError
 # --------------------------------------------------------------------------------------------
 ROOT = Path(__file__).resolve().parent.parent
 """The repository root."""
-DATA_DIR = ROOT / "data"
-"""Generated data sets (git-ignored)."""
-REPORTS_DIR = ROOT / "reports"
-"""Figures and tables written by the notebooks."""
-RUNS_DIR = ROOT / "runs"
-"""Checkpoints and cached closed-loop runs (git-ignored)."""
+WORKDIR_ENV = "RACECAR_WORKDIR"
+"""Environment variable naming the folder that holds data/, runs/ and reports/ (default: ROOT)."""
+
+
+def work_dir() -> Path:
+    """Where generated files go: ``$RACECAR_WORKDIR``, or the repository root when it is unset."""
+    value = os.environ.get(WORKDIR_ENV, "").strip()
+    return Path(value).expanduser().resolve() if value else ROOT
+
+
+def data_dir() -> Path:
+    """Generated data sets: ``<work dir>/data`` (git-ignored)."""
+    return work_dir() / "data"
+
+
+def runs_dir() -> Path:
+    """Checkpoints, their caches and cached closed-loop runs: ``<work dir>/runs`` (git-ignored)."""
+    return work_dir() / "runs"
+
+
+def reports_dir() -> Path:
+    """Figures and tables written by the notebooks: ``<work dir>/reports`` (git-ignored)."""
+    return work_dir() / "reports"
 
 # --------------------------------------------------------------------------------------------
 # The car and its sensors (MIT Racecar)

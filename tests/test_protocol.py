@@ -12,6 +12,7 @@ from lib import config
 from lib.study import protocol
 from lib.models.checkpoint import save_checkpoint
 from lib.data import DriveLog
+from lib.errors import CheckpointError
 from lib.io import file_digest
 from lib.learning.evaluate import metrics
 from lib.models import build_model
@@ -176,7 +177,7 @@ def test_table_one_reads_every_row_from_its_checkpoint(tmp_path, monkeypatch):
     again = protocol.table_one([("B", b, None)], logs, "toy")
     assert again[0]["mse_rad2"] == pytest.approx(predict_checkpoint(b, logs)["mse"], rel=1e-5)
     assert again[0]["mse_rad2"] != rows[1]["mse_rad2"]
-    with pytest.raises(Exception, match="no checkpoint for the Table I row 'C'"):
+    with pytest.raises(CheckpointError, match="no checkpoint for the Table I row 'C'"):
         protocol.table_one([("C", tmp_path / "missing.pt", None)], logs, "toy")
 
 

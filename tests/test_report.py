@@ -37,7 +37,7 @@ def test_save_figure_overwrites_in_place(tmp_path):
 
 
 def test_save_figure_defaults_to_reports_dir(tmp_path, monkeypatch):
-    monkeypatch.setattr(report, "REPORTS_DIR", tmp_path / "reports")
+    monkeypatch.setenv("RACECAR_WORKDIR", str(tmp_path))
     fig = plt.figure(figsize=(1, 1))
     try:
         out = save_figure(fig, "x")

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import nbformat
+from nbclient.exceptions import CellExecutionError, DeadKernelError
 import pytest
 
 from lib.study import run_notebooks
@@ -43,7 +44,7 @@ def test_run_one_failure_keeps_original_and_writes_failed_copy(tmp_path):
     path = write_notebook(tmp_path / "02_bad.ipynb", "print('before')",
                           "raise ValueError('boom in cell 2')", "print('never')")
     original = path.read_bytes()
-    with pytest.raises(Exception, match="boom in cell 2"):
+    with pytest.raises(CellExecutionError, match="boom in cell 2"):
         run_one(path, timeout_s=120)
     assert path.read_bytes() == original
     failed = nbformat.read(tmp_path / "02_bad.failed.ipynb", as_version=4)
@@ -57,7 +58,7 @@ def test_run_one_failure_keeps_original_and_writes_failed_copy(tmp_path):
 def test_run_one_dead_kernel_also_writes_failed_copy(tmp_path):
     path = write_notebook(tmp_path / "03_dies.ipynb", "print('alive')", "import os\nos._exit(3)")
     original = path.read_bytes()
-    with pytest.raises(Exception):
+    with pytest.raises(DeadKernelError, match="[Kk]ernel died"):
         run_one(path, timeout_s=120)
     assert path.read_bytes() == original
     failed = nbformat.read(tmp_path / "03_dies.failed.ipynb", as_version=4)
@@ -66,7 +67,7 @@ def test_run_one_dead_kernel_also_writes_failed_copy(tmp_path):
 
 def test_main_exit_codes(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("RACECAR_PROFILE", "default")  # restored after the test
-    monkeypatch.setattr(run_notebooks, "REPORTS_DIR", tmp_path / "reports")
+    monkeypatch.setenv("RACECAR_WORKDIR", str(tmp_path))
     good = write_notebook(tmp_path / "01_good.ipynb",
                           "import os\nprint(os.environ['RACECAR_PROFILE'])")
     bad = write_notebook(tmp_path / "02_bad.ipynb", "1 / 0")
@@ -89,7 +90,7 @@ def test_main_exit_codes(tmp_path, monkeypatch, capsys):
 
 def test_main_without_notebooks(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("RACECAR_PROFILE", "default")
-    monkeypatch.setattr(run_notebooks, "REPORTS_DIR", tmp_path / "reports")
+    monkeypatch.setenv("RACECAR_WORKDIR", str(tmp_path))
     monkeypatch.setattr(run_notebooks, "notebooks", lambda: [])
     assert main([]) == 0
     assert "no notebooks found" in capsys.readouterr().out

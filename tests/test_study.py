@@ -126,7 +126,7 @@ def test_spec_key_tracks_checkpoint_content(tmp_path):
 
 
 def test_closed_loop_grid_runs_then_reads_its_cache(tmp_path, monkeypatch):
-    monkeypatch.setattr(grids, "RUNS_DIR", tmp_path)
+    monkeypatch.setenv("RACECAR_WORKDIR", str(tmp_path))
     kw = dict(conds=[FAST], profile=SMOKE, track="oval", laps=1, workers=1, progress=False)
     rows = closed_loop_grid("manual", "Human", **kw)
     assert len(rows) == 1
@@ -137,7 +137,7 @@ def test_closed_loop_grid_runs_then_reads_its_cache(tmp_path, monkeypatch):
     assert r["latency_ms"] == config.PD_LATENCY_MS
     assert r["laps_completed"] == 1 and r["ended"] == "laps" and r["off_track"] == 0
     assert r["frames"] > 0 and 0 < r["mean_abs_cte_m"] <= r["max_abs_cte_m"]
-    cache = tmp_path / "closed_loop" / "Human-smoke.json"
+    cache = tmp_path / "runs" / "closed_loop" / "Human-smoke.json"
     assert cache.exists() and list(json.loads(cache.read_text())["entries"].values()) == rows
     assert not list(cache.parent.glob(".*.tmp"))
 
@@ -165,7 +165,7 @@ def test_closed_loop_grid_runs_then_reads_its_cache(tmp_path, monkeypatch):
 
 
 def test_closed_loop_grid_runs_only_missing_conditions(tmp_path, monkeypatch):
-    monkeypatch.setattr(grids, "RUNS_DIR", tmp_path)
+    monkeypatch.setenv("RACECAR_WORKDIR", str(tmp_path))
     kw = dict(profile=SMOKE, track="oval", laps=1, workers=1, progress=False)
     first = closed_loop_grid("manual", "Human", conds=[FAST], **kw)
     calls = []
@@ -231,7 +231,7 @@ def test_record_set_pd_gives_exact_frames(tmp_path):
 
 
 def test_ensure_datasets_records_once(tmp_path, monkeypatch):
-    monkeypatch.setattr(recording, "DATA_DIR", tmp_path)
+    monkeypatch.setenv("RACECAR_WORKDIR", str(tmp_path))
     calls = []
     real = recording.record_set
 
@@ -242,7 +242,7 @@ def test_ensure_datasets_records_once(tmp_path, monkeypatch):
     monkeypatch.setattr(recording, "record_set", counting)
     sets = recording.ensure_datasets(TINY, track="oval")
     assert list(sets) == ["pd_train", "pd_test", "human_ccw", "human_cw"] == calls
-    root = tmp_path / "smoke"
+    root = tmp_path / "data" / "smoke"
     manifest = json.loads((root / "manifest.json").read_text())
     assert manifest["tag"]["track"] == "oval"
     assert manifest["tag"]["specs"] == [dataclasses.asdict(s) for s in record_specs(TINY)]
@@ -345,9 +345,9 @@ def test_policy_latency_ms(tmp_path):
 
 
 def test_grid_cache_file_name_is_safe_for_any_label(tmp_path, monkeypatch):
-    monkeypatch.setattr(grids, "RUNS_DIR", tmp_path)
+    monkeypatch.setenv("RACECAR_WORKDIR", str(tmp_path))
     path = grids._grid_path("PD (paper's /Ts)", config.PROFILES["smoke"])
-    assert path.parent == tmp_path / "closed_loop" and "/" not in path.name
+    assert path.parent == tmp_path / "runs" / "closed_loop" and "/" not in path.name
     assert path.name.endswith("-smoke.json")
 
 
@@ -368,7 +368,7 @@ def test_export_timings_checks_and_times_both_exports(tmp_path):
 
 
 def test_compare_controllers_labels_and_latency(tmp_path, monkeypatch):
-    monkeypatch.setattr(grids, "RUNS_DIR", tmp_path)
+    monkeypatch.setenv("RACECAR_WORKDIR", str(tmp_path))
     seen = []
     monkeypatch.setattr(grids, "closed_loop_grid",
                         lambda spec, label, conds, profile=None, latency_ms=0, **kw:
@@ -380,16 +380,16 @@ def test_compare_controllers_labels_and_latency(tmp_path, monkeypatch):
 
 
 def test_fast_sets_are_separate_and_leave_the_data_version(tmp_path, monkeypatch):
-    monkeypatch.setattr(recording, "DATA_DIR", tmp_path)
+    monkeypatch.setenv("RACECAR_WORKDIR", str(tmp_path))
     version = recording.data_version(TINY, track="oval")
     sets = recording.ensure_fast_sets(TINY, track="oval")
     assert list(sets) == list(recording.FAST_SETS)
-    manifest = json.loads((tmp_path / "smoke" / "fast" / "manifest.json").read_text())
+    manifest = json.loads((tmp_path / "data" / "smoke" / "fast" / "manifest.json").read_text())
     assert manifest["tag"]["speed"] == config.SPEED_HIGH
     for name, paths in sets.items():
         (log,) = load_logs(paths[:1])
         assert np.sum(log.camera == "left") == 5              # human_frames / 2
-        assert paths[0].parent == tmp_path / "smoke" / "fast" / name
+        assert paths[0].parent == tmp_path / "data" / "smoke" / "fast" / name
     assert recording.data_version(TINY, track="oval") == version
     monkeypatch.setattr(recording, "record_set", boom)      # read back from its manifest
     assert recording.ensure_fast_sets(TINY, track="oval") == sets

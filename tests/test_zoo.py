@@ -38,8 +38,7 @@ def test_checkpoint_path_is_per_profile():
 
 
 def test_ensure_trains_once_then_loads(tmp_path, monkeypatch):
-    monkeypatch.setattr(recording, "DATA_DIR", tmp_path / "data")
-    monkeypatch.setattr(zoo, "RUNS_DIR", tmp_path / "runs")
+    monkeypatch.setenv("RACECAR_WORKDIR", str(tmp_path))
     tiny = dataclasses.replace(config.PROFILES["smoke"], name="tiny", pd_train_frames=12,
                                pd_test_frames=8, human_frames=8, seq_epochs=1, seq_batch=8,
                                stacked_input=(33, 100))

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from lib import cache, config
-from lib.config import RUNS_DIR, Profile, get_profile
+from lib.config import Profile, get_profile
 from lib.control import make_controller
 from lib.control.pd import PDController
 from lib.io import file_digest
@@ -165,7 +165,7 @@ def closed_loop_grid(spec, label: str, conds: list[Condition] | None = None,
 def _grid_path(label: str, profile: Profile) -> Path:
     """runs/closed_loop/<label as a file name>-<profile>.json."""
     slug = re.sub(r"[^A-Za-z0-9._=-]+", "_", label).strip("_")
-    return RUNS_DIR / "closed_loop" / f"{slug}-{profile.name}.json"
+    return config.runs_dir() / "closed_loop" / f"{slug}-{profile.name}.json"
 
 
 def load_grid(label: str, profile: Profile | None = None) -> list[dict] | None:

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from lib import cache, config
-from lib.config import DATA_DIR, Profile, get_profile
+from lib.config import Profile, get_profile
 from lib.progress import tqdm
 from lib.sim.track import load_track
 from lib.sim.world import run_closed_loop
@@ -95,7 +95,7 @@ def ensure_datasets(profile: Profile | None = None, track: str = "paper",
     controller code; when either changes, the sets are recorded again.
     """
     profile = profile or get_profile()
-    return _ensure_sets(DATA_DIR / profile.name, record_specs(profile), track,
+    return _ensure_sets(config.data_dir() / profile.name, record_specs(profile), track,
                         config.SPEED_LOW, force)
 
 
@@ -118,7 +118,7 @@ def ensure_fast_sets(profile: Profile | None = None, track: str = "paper",
     missing or stale). They are not part of :func:`record_specs`, so adding them leaves the
     data version, and every model trained without them, unchanged."""
     profile = profile or get_profile()
-    return _ensure_sets(DATA_DIR / profile.name / "fast", fast_specs(profile), track,
+    return _ensure_sets(config.data_dir() / profile.name / "fast", fast_specs(profile), track,
                         config.SPEED_HIGH, force)
 
 

@@ -11,13 +11,13 @@ from pathlib import Path
 
 import numpy as np
 
-from lib.config import REPORTS_DIR
+from lib import config
 from lib.io import atomic_write
 
 
 def save_figure(fig, name: str, folder: Path | None = None, dpi: int = 110) -> Path:
     """Write ``fig`` to ``reports/<name>.png`` and ``.pdf``; return the PNG path."""
-    folder = Path(folder or REPORTS_DIR)
+    folder = Path(folder or config.reports_dir())
     folder.mkdir(parents=True, exist_ok=True)
     for ext in ("png", "pdf"):
         buf = io.BytesIO()
@@ -50,7 +50,7 @@ def markdown_table(rows: list[dict], columns: list[str] | None = None) -> str:
 def save_table(rows: list[dict], name: str, folder: Path | None = None,
                columns: list[str] | None = None) -> str:
     """Write ``rows`` to ``reports/<name>.md`` and ``.csv``; return the Markdown text."""
-    folder = Path(folder or REPORTS_DIR)
+    folder = Path(folder or config.reports_dir())
     folder.mkdir(parents=True, exist_ok=True)
     columns = columns or (list(rows[0]) if rows else [])
     md = markdown_table(rows, columns)
@@ -101,7 +101,7 @@ PAPER_SET = [
 def write_index(folder: Path | None = None) -> Path:
     """Write ``reports/README.md``: the paper's counterpart set, then every other figure and
     table found in the folder, one line each, with links; missing entries are marked."""
-    folder = Path(folder or REPORTS_DIR)
+    folder = Path(folder or config.reports_dir())
     folder.mkdir(parents=True, exist_ok=True)
     have = {p.stem: sorted(q.suffix[1:] for q in folder.glob(p.stem + ".*"))
             for p in folder.iterdir() if p.suffix in (".png", ".md", ".csv", ".gif")

@@ -13,7 +13,8 @@ import sys
 import time
 from pathlib import Path
 
-from lib.config import REPORTS_DIR, ROOT, get_profile
+from lib import config
+from lib.config import ROOT, get_profile
 from lib.errors import RacecarError
 from lib.io import atomic_write
 
@@ -61,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {missing[0]}: no such notebook", file=sys.stderr)
         return 2
     os.environ["RACECAR_PROFILE"] = profile.name
-    REPORTS_DIR.mkdir(parents=True, exist_ok=True)
+    config.reports_dir().mkdir(parents=True, exist_ok=True)
     paths = args.notebooks or notebooks()
     if not paths:
         print("no notebooks found in notebooks/")
@@ -78,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         total += seconds
         print(f"  done in {seconds / 60:.1f} min", flush=True)
-    print(f"all {len(paths)} notebook(s) done in {total / 60:.1f} min; figures and tables in {REPORTS_DIR}")
+    print(f"all {len(paths)} notebook(s) done in {total / 60:.1f} min; figures and tables in {config.reports_dir()}")
     return 0
 
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from lib import cache, config
-from lib.config import RUNS_DIR, Profile, get_profile
+from lib.config import Profile, get_profile
 from lib.data.dataset import check_separate
 from lib.data.sources import load_logs
 from lib.errors import ConfigError
@@ -87,7 +87,7 @@ def checkpoint_path(key: str, profile: Profile | None = None) -> Path:
     re-recorded data sets (another simulator or controller) train new models.
     """
     profile = profile or get_profile()
-    folder = RUNS_DIR / profile.name
+    folder = config.runs_dir() / profile.name
     if recipe(key).data == "sim":
         folder = folder / f"sim-{data_version(profile)}"
     return folder / f"{key}.pt"
