@@ -1,12 +1,12 @@
-"""Benchmarks that print numbers: ``python -m lib bench data|sim|models``.
+"""Benchmarks that print numbers: ``python -m lib bench data|sim|models|grid``.
 
 Each module of :mod:`lib.bench` defines ``main(args) -> int``.
 """
 from __future__ import annotations
 
-from lib.bench import data, models, sim
+from lib.bench import data, grid, models, sim
 
-BENCHES = {"data": data.main, "sim": sim.main, "models": models.main}
+BENCHES = {"data": data.main, "sim": sim.main, "models": models.main, "grid": grid.main}
 """The benchmarks, by name."""
 
 

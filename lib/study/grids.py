@@ -9,9 +9,7 @@ from __future__ import annotations
 import itertools
 import json
 import re
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -21,10 +19,10 @@ from lib.config import Profile, get_profile
 from lib.control import make_controller
 from lib.control.pd import PDController
 from lib.io import file_digest
-from lib.progress import tqdm
 from lib.sim.car import PHYSICS_HZ
 from lib.sim.track import load_track
 from lib.sim.world import run_closed_loop
+from lib.study.executor import map_jobs
 from lib.study.timing import policy_latency_ms
 
 DIRECTIONS = ("ccw", "cw")
@@ -119,15 +117,18 @@ def closed_loop_grid(spec, label: str, conds: list[Condition] | None = None,
                      profile: Profile | None = None, track: str = "paper",
                      laps: int | None = None, latency_ms: float = config.PD_LATENCY_MS,
                      actuation_ms: float = config.ACTUATION_MS, workers: int = 2,
-                     use_cache: bool = True, progress: bool = True) -> list[dict]:
+                     use_cache: bool = True, progress: bool = True,
+                     client=None) -> list[dict]:
     """Run ``spec`` over a grid of conditions (default: the profile's), in parallel processes.
 
     Returns one row per condition (see :func:`run_condition`) with ``controller = label``.
     Each run is cached in ``runs/closed_loop/<label>-<profile>.json`` (label made file-safe)
     under a key of everything that decides it (spec and checkpoint hash, condition, track,
     laps, the delay in physics steps, seed, simulator/policy code), so a later call — another
-    notebook, or a grid with more conditions — runs only what is missing. Workers are spawned
-    processes: from a script, call this under ``if __name__ == "__main__":``.
+    notebook, or a grid with more conditions — runs only what is missing. The runs execute
+    through :func:`lib.study.executor.map_jobs`: ``workers`` spawned local processes, or a Dask
+    ``client`` (or the scheduler named by ``RACECAR_DASK_SCHEDULER``), with the same rows either
+    way. From a script, call this under ``if __name__ == "__main__":``.
     """
     profile = profile or get_profile()
     conds = conds if conds is not None else conditions(profile)
@@ -141,18 +142,8 @@ def closed_loop_grid(spec, label: str, conds: list[Condition] | None = None,
     cache.count("closed_loop", hit=True, n=len(conds) - len(todo))
     cache.count("closed_loop", hit=False, n=len(todo))
     jobs = [(spec, c, track, laps, latency_ms, actuation_ms, profile.seed) for _, c in todo]
-    new: list[dict] = []
-    bar = tqdm(total=len(jobs), desc=f"closed loop: {label}", disable=not progress or not jobs)
-    if workers > 1 and len(jobs) > 1:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-            for row in pool.map(_run_star, jobs):
-                new.append(row)
-                bar.update()
-    else:
-        for job in jobs:
-            new.append(_run_star(job))
-            bar.update()
-    bar.close()
+    new = map_jobs(_run_star, jobs, workers, client, desc=f"closed loop: {label}",
+                   progress=progress)
     for (k, _), row in zip(todo, new):
         row["controller"] = label
         row["latency_ms"] = latency_ms

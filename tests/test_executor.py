@@ -1,0 +1,44 @@
+"""lib.study.executor: the same rows serially, in a local pool and on a 2-worker Dask cluster."""
+from __future__ import annotations
+
+import pytest
+
+from lib import config
+from lib.errors import ConfigError
+from lib.study import executor, grids
+from lib.study.grids import Condition
+
+CONDS = [Condition(1.2, d, s, "constant") for d in ("ccw", "cw") for s in (0.0, 0.5)]
+"""Four short runs of the person-like driver (it renders nothing: fast)."""
+
+
+def _rows(**kw):
+    rows = grids.closed_loop_grid("manual", "Human", CONDS, config.PROFILES["smoke"],
+                                  track="oval", laps=1, use_cache=False, progress=False, **kw)
+    for r in rows:
+        r.pop("wall_time_s")          # the only field that measures the machine
+    return rows
+
+
+def test_local_pool_and_dask_cluster_give_the_serial_rows_bit_for_bit():
+    from dask.distributed import Client, LocalCluster
+
+    serial = _rows(workers=1)
+    assert len(serial) == 4 and all(r["laps_completed"] == 1 for r in serial)
+    assert _rows(workers=2) == serial
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        assert _rows(client=client) == serial
+
+
+def test_map_jobs_keeps_the_order_of_the_jobs():
+    assert executor.map_jobs(abs, [-3, 1, -2], workers=1, progress=False) == [3, 1, 2]
+    assert executor.map_jobs(abs, [], workers=2, progress=False) == []
+
+
+def test_the_scheduler_comes_from_the_environment(monkeypatch):
+    monkeypatch.delenv(executor.SCHEDULER_ENV, raising=False)
+    assert executor.dask_client() is None
+    monkeypatch.setenv(executor.SCHEDULER_ENV, "tcp://127.0.0.1:9")   # nothing listens there
+    with pytest.raises(ConfigError, match=r"RACECAR_DASK_SCHEDULER=tcp://127\.0\.0\.1:9: no Dask"):
+        executor.dask_client(timeout_s=1)
