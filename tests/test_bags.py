@@ -5,12 +5,12 @@ import cv2
 import numpy as np
 import pytest
 
-from fixtures_bags import (BAD_CASES, PERIOD, T0, bad_bag, bag_path, frames, storage_file,
-                           write_log)
+from helpers import (BAD_CASES, PERIOD, T0, bad_bag, bag_path, frames, storage_file,
+                     write_log)
 from lib import config
 from lib.data import DriveLogWriter, bag_info, pair_latest, read_drive_log
-from lib.data.bags import (ACKERMANN_MD5, COMPRESSED_TYPE, FORMATS, STEERING_TYPE, _Reader,
-                           typestore)
+from lib.data.log import ACKERMANN_MD5, COMPRESSED_TYPE, FORMATS, STEERING_TYPE, typestore
+from lib.data.rosbag_read import _Reader
 from lib.errors import BagError
 
 AUTHORS_TOPIC = "/zed/zed_node/rgb_raw/image_raw_color"

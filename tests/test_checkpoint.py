@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import collections
+import pickle
 import zipfile
 
 import numpy as np
@@ -11,7 +12,7 @@ import torch
 from lib.models import checkpoint
 from lib.models.checkpoint import FORMAT_VERSION, load_checkpoint, read_checkpoint, save_checkpoint
 from lib.errors import CheckpointError
-from test_train import HW, TinyNet
+from helpers import HW, TinyNet
 
 PRE = {"input_hw": list(HW), "mean": np.float32([0.1, 0.2, 0.3]), "std": np.float32([1, 2, 3]),
        "seq_len": 2}
@@ -75,7 +76,8 @@ class Pickled(collections.OrderedDict):
 def test_pickle_bearing_file_refused(tmp_path, payload):
     path = tmp_path / "evil.pt"
     torch.save(payload, path)
-    with pytest.raises(Exception, match="Unsupported global"):  # weights_only really refuses it
+    refusal = r"(?s)Weights only load failed.*Unsupported global"  # weights_only really refuses it
+    with pytest.raises(pickle.UnpicklingError, match=refusal):
         torch.load(path, weights_only=True)
     with pytest.raises(CheckpointError, match=r"evil\.pt.*unsafe/pickled objects.*Pickled"):
         read_checkpoint(path)

@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from fixtures_bags import BAD_CASES, bad_bag, bag_path, make_real_folder, write_log
+from helpers import BAD_CASES, bad_bag, bag_path, make_real_folder, write_log
 from lib import config
 from lib.cli import main
 

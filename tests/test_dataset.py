@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from fixtures_bags import PERIOD, T0, frames, make_log
+from helpers import PERIOD, T0, frames, make_log
 from lib import config
 from lib.data.dataset import (FrameSet, TorchFrames, brightness, build_frameset, check_separate,
                               normalize, resize_frame, sequence_index, split_train_val,

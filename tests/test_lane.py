@@ -5,23 +5,10 @@ import cv2
 import numpy as np
 import pytest
 
+from helpers import TAPE, grey_frame, stripe
 from lib import config
 from lib.control.lane import detect_line, draw_overlay, real_to_frame
 from lib.errors import DataError
-
-TAPE = (110, 40, 200)   # BGR red tape with B > G: OpenCV hue ~165, inside the authors' range
-
-
-def grey_frame(h: int = config.FRAME_H, w: int = config.FRAME_W) -> np.ndarray:
-    """A uniform grey (h, w, 3) uint8 floor."""
-    return np.full((h, w, 3), 128, np.uint8)
-
-
-def stripe(img: np.ndarray, x0: int, x1: int, y0: int, y1: int, color=TAPE) -> np.ndarray:
-    """Paint columns [x0, x1) of rows [y0, y1) in ``color``; returns img."""
-    img[y0:y1, x0:x1] = color
-    return img
-
 
 def test_tape_colour_is_in_the_hsv_range():
     hsv = cv2.cvtColor(np.array([[TAPE]], np.uint8), cv2.COLOR_BGR2HSV)[0, 0]

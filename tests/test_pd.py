@@ -13,7 +13,7 @@ from lib import config
 from lib.control.lane import detect_line, real_to_frame
 from lib.control.pd import PDController, pd_step
 from lib.errors import ConfigError, DataError
-from tests.test_lane import grey_frame, stripe
+from helpers import grey_frame, stripe
 
 
 def line_at(cx: int) -> np.ndarray:

@@ -8,9 +8,9 @@ import cv2
 import numpy as np
 import pytest
 
-from fixtures_bags import bag_path, frames, make_real_folder
+from helpers import bag_path, frames, make_real_folder
 from lib import config
-from lib.data import import_real, read_drive_log, read_real_folder
+from lib.data import import_real, open_log, read_drive_log, read_real_folder
 from lib.data.real import REAL_YEAR, stamp_from_name
 from lib.errors import BagError
 
@@ -37,9 +37,13 @@ def test_fixture_folder_both_cameras_and_dispatch(tmp_path):
     assert log.run == folder.name and log.source == folder
     assert len(read_real_folder(folder, camera="right")) == 5
     assert len(read_real_folder(folder, max_frames=2)) == 4
-    same = read_drive_log(folder)  # read_drive_log dispatches on a real folder
+    same = open_log(folder)  # open_log routes a real folder to read_real_folder
     assert np.array_equal(same.images, log.images) and np.array_equal(same.steering, log.steering)
-    assert len(read_drive_log(folder, image_topic="left")) == 5
+    assert len(open_log(folder, image_topic="left")) == 5
+    assert len(open_log(folder, image_topic=config.TOPIC_RIGHT)) == 5
+    assert len(open_log(folder, camera="right", max_frames=2)) == 2
+    with pytest.raises(BagError, match="a real CSV \\+ JPEG folder, not a bag"):
+        read_drive_log(folder)  # the rosbag reader does not route
 
 
 def test_resized_name_quirk_is_found_and_counted(tmp_path):
@@ -105,7 +109,7 @@ def test_bad_real_folders(tmp_path):
     empty = tmp_path / "empty"
     empty.mkdir()
     with pytest.raises(BagError, match="no bag in this folder"):
-        read_drive_log(empty)
+        open_log(empty)
     with pytest.raises(BagError, match="no CSV"):
         read_real_folder(empty)
     with pytest.raises(BagError, match="camera 'middle'"):

@@ -4,32 +4,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from torch import nn
 from torch.utils.data import TensorDataset
 
+from helpers import HW, TinyNet, make_wide_log
 from lib import config
 from lib.learning.train import last_state_path, plot_history, train_model
 from lib.models.checkpoint import read_checkpoint, safe_load
 from lib.errors import CheckpointError
-
-HW = (8, 10)
-
-
-class TinyNet(nn.Module):
-    """(B, T, 3, H, W) -> (B,): a 1x1 conv per frame, mean pool, dropout, linear over T."""
-
-    def __init__(self, seq_len: int = 2):
-        super().__init__()
-        self.seq_len = seq_len
-        self.conv = nn.Conv2d(3, 4, 1)
-        self.drop = nn.Dropout(0.2)
-        self.head = nn.Linear(4 * seq_len, 1)
-
-    def forward(self, x):
-        b, t = x.shape[:2]
-        f = torch.relu(self.conv(x.flatten(0, 1))).mean(dim=(2, 3)).reshape(b, t * 4)
-        return self.head(self.drop(f)).reshape(b)
-
 
 def tiny_data(n: int = 96, seq_len: int = 2, seed: int = 0):
     """A learnable set: noisy flat frames; the label is a linear function of their colours (rad)."""
@@ -136,10 +117,8 @@ def test_plot_history(tmp_path):
 
 
 def synthetic_logs():
-    """Two short synthetic 640x360 logs (left and right lens) from the evaluation tests."""
-    from test_evaluate import make_log
-
-    return [make_log(30, "left", "a", seed=1), make_log(30, "right", "a", seed=2)]
+    """Two short synthetic 640x360 logs (left and right lens), as in the evaluation tests."""
+    return [make_wide_log(30, "left", "a", seed=1), make_wide_log(30, "right", "a", seed=2)]
 
 
 def test_training_split_augments_train_only():

@@ -17,8 +17,7 @@ import cv2
 import numpy as np
 
 from lib import config
-from lib.data.bags import FORMATS, DriveLogWriter, read_drive_log
-from lib.data.real import read_real_folder
+from lib.data import FORMATS, DriveLogWriter, read_drive_log, read_real_folder
 
 GOAL_RAW_READ_FPS = 2000
 """Target of read + pair for raw bgr8 frames on one core, frames/s."""

@@ -4,8 +4,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from lib.data.bags import FORMATS, bag_info
-from lib.data.real import CAMERAS, import_real
+from lib.data import CAMERAS, FORMATS, import_real, log_info
 
 
 def _format_info(info: dict) -> str:
@@ -36,7 +35,7 @@ def _format_info(info: dict) -> str:
 
 
 def _info(args) -> int:
-    info = bag_info(args.path, args.image_topic, args.steering_topic, args.max_skew)
+    info = log_info(args.path, args.image_topic, args.steering_topic, args.max_skew)
     print(json.dumps(info, indent=2) if args.json else _format_info(info))
     return 0
 
@@ -45,7 +44,7 @@ def _import_real(args) -> int:
     fmt = args.format or ("ros1" if args.out.suffix == ".bag" else "sqlite3")
     out = import_real(args.folder, args.out, fmt=fmt, camera=args.camera,
                       max_frames=args.max_frames)
-    info = bag_info(out, max_skew_s=0.0)
+    info = log_info(out, max_skew_s=0.0)
     print(f"wrote {out} ({fmt}): {info['paired']} frames, JPEG bytes unchanged")
     return 0
 

@@ -17,11 +17,9 @@ import cv2
 import numpy as np
 
 from lib import config
-from lib.data.bags import DriveLog, parallel_map
+from lib.data.log import CAMERAS, DriveLog, parallel_map
 from lib.errors import DataError
 
-CAMERAS = ("both", "left", "right")
-"""Camera choices; "both" keeps every camera of a log."""
 MIN_STD = 1.0
 """Floor of the z-score standard deviation, grey levels (a flat channel maps to 0)."""
 
@@ -306,9 +304,10 @@ def check_separate(test, train) -> None:
 # torch
 # --------------------------------------------------------------------------------------------
 try:
+    import torch
     from torch.utils.data import Dataset as _TorchDataset
 except ImportError:  # pragma: no cover - torch is part of the environment
-    _TorchDataset = object
+    torch, _TorchDataset = None, object
 
 
 class TorchFrames(_TorchDataset):
@@ -324,8 +323,6 @@ class TorchFrames(_TorchDataset):
         return len(self.frameset)
 
     def __getitem__(self, m: int):
-        import torch
-
         x = normalize(self.frameset.sample(int(m)), self.mean, self.std)
         return torch.from_numpy(x), torch.tensor(self.targets[int(m)], dtype=torch.float32)
 

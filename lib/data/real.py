@@ -21,13 +21,12 @@ import cv2
 import numpy as np
 
 from lib import config
-from lib.data.bags import DriveLog, DriveLogWriter, parallel_map
+from lib.data.log import CAMERAS, DriveLog, parallel_map
+from lib.data.rosbag_write import DriveLogWriter
 from lib.errors import BagError
 
 REAL_YEAR = 2024
 """Year given to the real stamps (the file names carry none); a leap year, so 02_29 parses."""
-CAMERAS = ("both", "left", "right")
-"""Camera choices of a real folder."""
 _NAME = re.compile(r"(\d{2})_(\d{2})_(\d{2})_(\d{2})_(\d{2})_(\d{3})(?:_(left|right))?"
                    r"(?:_resized)?\.(?:jpe?g|png)", re.IGNORECASE)
 
@@ -189,7 +188,7 @@ def import_real(folder, out, fmt: str = "sqlite3", camera: str = "both",
                 max_frames: int = 0) -> Path:
     """Convert a real folder to a bag, keeping the original JPEG bytes in CompressedImage.
 
-    Each frame gets one steering command stamped like it, so :func:`read_drive_log` on the bag
+    Each frame gets one steering command stamped like it, so reading the bag back
     gives back the CSV's labels exactly. Where two frames of one instant carry different labels
     (left and right rows of a few instants do), the later one is stamped 1 ns later, frame and
     command alike. Images go to the ZED left / right ``.../compressed`` topics.

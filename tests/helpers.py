@@ -1,14 +1,20 @@
-"""Small drive logs for the data tests, generated in tmp_path (no binary file is committed)."""
+"""Shared test helpers (the one module tests import helpers from; no test module imports another).
+
+Small drive logs for the data tests, generated in tmp_path (no binary file is committed); bad
+bags; a tiny torch model (TinyNet); synthetic camera frames with a tape stripe.
+"""
 from __future__ import annotations
 
 from pathlib import Path
 
 import cv2
 import numpy as np
+import torch
+from torch import nn
 
 from lib import config
-from lib.data.bags import (COMPRESSED_TYPE, FORMATS, IMAGE_TYPE, STEERING_TYPE, DriveLog,
-                           DriveLogWriter)
+from lib.data import FORMATS, DriveLog, DriveLogWriter
+from lib.data.log import COMPRESSED_TYPE, IMAGE_TYPE, STEERING_TYPE
 
 T0 = 1_700_000_000 * 10**9
 """First stamp of the fixtures, ns."""
@@ -200,3 +206,55 @@ BAD_CASES = ([f"{c}:{f}" for c in ("truncated", "empty", "random") for f in FORM
                 "ambiguous:mcap", "zero_paired", "zero_paired:ros1", "encoding", "encoding:ros1",
                 "jpeg_format", "bad_jpeg", "short_data", "nan", "inf:mcap", "mixed_sizes",
                 "mixed_sizes:ros1", "qos", "qos:mcap"])
+
+
+# --------------------------------------------------------------------------------------------
+# Models and frames of the training, checkpoint, lane and PD tests
+# --------------------------------------------------------------------------------------------
+HW = (8, 10)
+"""Frame size of TinyNet's inputs."""
+
+
+class TinyNet(nn.Module):
+    """(B, T, 3, H, W) -> (B,): a 1x1 conv per frame, mean pool, dropout, linear over T."""
+
+    def __init__(self, seq_len: int = 2):
+        super().__init__()
+        self.seq_len = seq_len
+        self.conv = nn.Conv2d(3, 4, 1)
+        self.drop = nn.Dropout(0.2)
+        self.head = nn.Linear(4 * seq_len, 1)
+
+    def forward(self, x):
+        b, t = x.shape[:2]
+        f = torch.relu(self.conv(x.flatten(0, 1))).mean(dim=(2, 3)).reshape(b, t * 4)
+        return self.head(self.drop(f)).reshape(b)
+
+
+def make_wide_log(n=12, camera="left", run="r", seed=0, labels=None,
+                  hw=(config.FRAME_H, config.FRAME_W)):
+    """A DriveLog of ``n`` random-ish blocky 640x360 frames at 25 Hz (stamps from 0)."""
+    rng = np.random.default_rng(seed)
+    base = rng.integers(0, 256, (n, 8, 8, 3), dtype=np.uint8)
+    images = np.stack([np.kron(b, np.ones((hw[0] // 8, hw[1] // 8, 1), np.uint8)) for b in base])
+    images = np.clip(images.astype(np.int16) + rng.integers(-20, 21, images.shape),
+                     0, 255).astype(np.uint8)
+    steer = rng.uniform(-0.3, 0.3, n).astype(np.float32) if labels is None else np.float32(labels)
+    return DriveLog(images=images, steering=steer,
+                    stamps_ns=np.arange(n, dtype=np.int64) * 40_000_000,
+                    camera=np.full(n, camera), source=Path(f"/fake/{run}"), run=run)
+
+
+TAPE = (110, 40, 200)
+"""BGR red tape with B > G: OpenCV hue ~165, inside the authors' range."""
+
+
+def grey_frame(h: int = config.FRAME_H, w: int = config.FRAME_W) -> np.ndarray:
+    """A uniform grey (h, w, 3) uint8 floor."""
+    return np.full((h, w, 3), 128, np.uint8)
+
+
+def stripe(img: np.ndarray, x0: int, x1: int, y0: int, y1: int, color=TAPE) -> np.ndarray:
+    """Paint columns [x0, x1) of rows [y0, y1) in ``color``; returns img."""
+    img[y0:y1, x0:x1] = color
+    return img
