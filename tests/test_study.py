@@ -83,7 +83,7 @@ def test_aggregate_by_hand():
     assert pd06["max_abs_cte_m"] == pytest.approx(0.30)
     assert pd06["off_track"] == 1 and pd06["mean_abs_dsteer"] == pytest.approx(0.002)
     assert out[1] == {"controller": "PD", "speed": 1.2, "runs": 1, "full_runs": 1,
-                      "laps_mean": 10.0, "laps_of": 10, "mean_abs_cte_m": 0.06,
+                      "full_ci95_lo": 0.207, "full_ci95_hi": 1.0, "laps_mean": 10.0, "laps_of": 10, "mean_abs_cte_m": 0.06,
                       "max_abs_cte_m": 0.10, "off_track": 0, "mean_abs_dsteer": 0.010}
     cnn = out[2]
     assert cnn["full_runs"] == 1 and cnn["laps_mean"] == pytest.approx(5.0)
@@ -123,6 +123,18 @@ def test_spec_key_tracks_checkpoint_content(tmp_path):
     k1 = grids._spec_key(f"model:{ckpt}")
     ckpt.write_bytes(b"two")
     assert grids._spec_key(f"model:{ckpt}") not in (k1, "model:m.pt:missing")
+
+
+@pytest.mark.parametrize("k,n", [(7, 16), (1, 4), (3, 3), (0, 12), (50, 100)])
+def test_wilson_interval_solves_the_score_equation(k, n):
+    lo, hi = grids.wilson_interval(k, n)
+    z, p = 1.959964, k / n
+    assert 0.0 <= lo <= p <= hi <= 1.0
+    for bound in (lo, hi):   # each bound p0 solves (p - p0)^2 = z^2 p0 (1 - p0) / n, or is 0 / 1
+        if 0.0 < bound < 1.0:
+            assert (p - bound) ** 2 == pytest.approx(z * z * bound * (1 - bound) / n, rel=1e-9)
+    assert grids.wilson_interval(7, 16) == pytest.approx((0.2310, 0.6682), abs=1e-4)
+    assert grids.wilson_interval(0, 0) == (0.0, 1.0)
 
 
 def test_closed_loop_grid_runs_then_reads_its_cache(tmp_path, monkeypatch):

@@ -166,8 +166,23 @@ def load_grid(label: str, profile: Profile | None = None) -> list[dict] | None:
     return list(entries.values()) if entries else None
 
 
+def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """The Wilson score interval of a success rate (95 % for the default z), as fractions.
+
+    With few runs a plain k/n says too much: 7 of 16 runs is 0.44 with an interval of
+    0.23-0.67. Returns (0, 1) for n = 0.
+    """
+    if n <= 0:
+        return 0.0, 1.0
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return float(max(0.0, centre - half)), float(min(1.0, centre + half))
+
+
 def aggregate(rows: list[dict], by=("controller", "speed")) -> list[dict]:
-    """Summarise grid rows per group: runs, full runs (all laps), laps, |CTE|, off-track, smoothness."""
+    """Summarise grid rows per group: runs, full runs (all laps) with their 95 % Wilson interval
+    (``full_ci95_lo``, ``full_ci95_hi``, fractions), laps, |CTE|, off-track, smoothness."""
     groups: dict[tuple, list[dict]] = {}
     for row in rows:
         groups.setdefault(tuple(row[k] for k in by), []).append(row)
@@ -175,9 +190,13 @@ def aggregate(rows: list[dict], by=("controller", "speed")) -> list[dict]:
     for key, rs in groups.items():
         laps = np.array([r["laps_completed"] for r in rs], float)
         asked = np.array([r["laps_asked"] for r in rs], float)
+        full = int(np.sum(laps >= asked))
+        lo, hi = wilson_interval(full, len(rs))
         out.append({**dict(zip(by, key)),
                     "runs": len(rs),
-                    "full_runs": int(np.sum(laps >= asked)),
+                    "full_runs": full,
+                    "full_ci95_lo": round(lo, 3),
+                    "full_ci95_hi": round(hi, 3),
                     "laps_mean": float(laps.mean()),
                     "laps_of": int(asked.max()),
                     "mean_abs_cte_m": float(np.mean([r["mean_abs_cte_m"] for r in rs])),

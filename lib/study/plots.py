@@ -169,7 +169,8 @@ def solver_example(times, exact, trajectories: dict, error_rows: dict, dt: float
 
 
 def closed_loop_summary(rows: list[dict], order: list[str] | None = None):
-    """Bars per controller and speed: share of runs completing every lap, and mean |CTE| (cm).
+    """Bars per controller and speed: share of runs completing every lap (with its 95 % Wilson
+    interval as an error bar), and mean |CTE| (cm).
 
     ``rows`` are lib.study.grids.aggregate rows grouped by ("controller", "speed").
     """
@@ -182,7 +183,10 @@ def closed_loop_summary(rows: list[dict], order: list[str] | None = None):
         by = {r["controller"]: r for r in rows if r["speed"] == v}
         full = [100 * by[c]["full_runs"] / by[c]["runs"] if c in by else np.nan for c in order]
         cte = [100 * by[c]["mean_abs_cte_m"] if c in by else np.nan for c in order]
-        axes[0].bar(x + (i - (len(speeds) - 1) / 2) * width, full, width, label=f"{v:g} m/s")
+        err = np.array([[f - 100 * by[c]["full_ci95_lo"], 100 * by[c]["full_ci95_hi"] - f]
+                        if c in by else [np.nan, np.nan] for c, f in zip(order, full)]).T
+        axes[0].bar(x + (i - (len(speeds) - 1) / 2) * width, full, width, label=f"{v:g} m/s",
+                    yerr=err, capsize=3, error_kw={"elinewidth": 1})
         axes[1].bar(x + (i - (len(speeds) - 1) / 2) * width, cte, width, label=f"{v:g} m/s")
     for ax, ylabel in zip(axes, ("runs completing every lap (%)", "mean |CTE| (cm)")):
         ax.set_xticks(x, order, rotation=15)
@@ -190,6 +194,7 @@ def closed_loop_summary(rows: list[dict], order: list[str] | None = None):
         ax.grid(alpha=0.3, axis="y")
         ax.legend(fontsize=8)
     axes[0].set_ylim(0, 105)
+    axes[0].set_title("full runs, with 95 % Wilson intervals")
     axes[1].set_title("mean |CTE| over the driven part of each run")
     fig.tight_layout()
     return fig
