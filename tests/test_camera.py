@@ -194,3 +194,16 @@ def test_rendering_is_deterministic_for_a_seed(straight):
     assert not np.array_equal(StereoCamera("oval", seed=0).render(x, y, h, "left"), c)
     with pytest.raises(ValueError, match="lens"):
         cam.render(*pose, "middle")
+
+
+def test_camera_views_match_a_fresh_camera():
+    """camera_views uses the cached camera_for yet renders what a fresh StereoCamera would."""
+    track = load_track("oval")
+    for lighting, seed in (("constant", 0), ("varied", 4)):
+        views = C.camera_views("oval", s_frac=0.6, lighting=lighting, seed=seed)
+        cam = StereoCamera(track, seed=seed)
+        light = (Lighting.constant() if lighting == "constant"
+                 else Lighting.sample(config.make_rng(seed, "lighting")))
+        pose = track.pose(0.6 * track.length)
+        for lens in ("left", "right"):
+            np.testing.assert_array_equal(views[lens], cam.render(*pose, lens=lens, lighting=light))

@@ -1,6 +1,7 @@
 """The 25 Hz loop: laps on every track, starts, latency, off-track and resets, determinism, bags, plots."""
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
@@ -17,7 +18,10 @@ from lib.sim.track import BUILTIN_TRACKS, load_track
 from lib import data
 from lib.control.pursuit import pure_pursuit
 from lib.sim import camera as simcam
-from lib.sim.world import DT_NS, EPOCH_NS, run_closed_loop
+from lib.sim.observers import FrameKeeper, Observer
+from lib.sim.spec import RunSpec
+from lib.sim.world import DT_NS, EPOCH_NS, TRACE_FIELDS, World, run_closed_loop
+from lib.study.recorder import BagRecorder
 
 
 @pytest.mark.parametrize("name", sorted(BUILTIN_TRACKS))
@@ -187,8 +191,8 @@ def test_bag_round_trip(tmp_path, fmt, latency, camera):
     track = load_track("oval")
     rec = Recorder(track)
     path = tmp_path / ("run.bag" if fmt == "ros1" else "run")
-    r = run_closed_loop(rec, track, max_time_s=0.4, record=path, record_fmt=fmt,
-                        latency_ms=latency, lighting="varied")
+    r = run_closed_loop(rec, track, max_time_s=0.4, latency_ms=latency, lighting="varied",
+                        observers=[BagRecorder(path, fmt)])
     log = data.read_drive_log(path, image_topic=[config.TOPIC_LEFT, config.TOPIC_RIGHT])
     n = len(r.trace["t"])
     cmd = r.trace["steer_cmd"]
@@ -218,3 +222,116 @@ def test_plots_and_animation(tmp_path, camera):
     assert gif.read_bytes()[:3] == b"GIF"
     import matplotlib.pyplot as plt
     plt.close("all")
+
+
+# ---- World, RunSpec, observers -----------------------------------------------------------------
+def test_world_stepped_by_hand_equals_run_closed_loop():
+    track = load_track("oval")
+    spec = RunSpec(track, lighting="varied", seed=5, latency_ms=30, actuation_ms=20,
+                   max_time_s=1.2)
+    ref = run_closed_loop(frame_controller(track), spec, keep_frames=3)
+    control, keeper = frame_controller(track), FrameKeeper(3)
+    world = World(spec, lenses=("left",), observers=[keeper])
+    obs, n = world.reset(), 0
+    while not world.done:
+        obs = world.step(control(obs))
+        n += 1
+    res = world.result(keeper=keeper)
+    assert n == len(res.trace["t"]) == world.n_max and world.ended == res.ended == "max_time"
+    assert tuple(res.trace) == TRACE_FIELDS
+    for key in ref.trace:
+        np.testing.assert_array_equal(res.trace[key], ref.trace[key])
+    np.testing.assert_array_equal(res.frames, ref.frames)
+    np.testing.assert_array_equal(res.frame_index, ref.frame_index)
+    assert res.params == ref.params and res.params["max_time_s"] == 1.2
+    with pytest.raises(RuntimeError):
+        world.step(0.0)                                  # over: reset() first
+    again = world.reset()                                # a world runs again from its start
+    assert again.state.x == pytest.approx(ref.trace["x"][0], abs=0, rel=0)
+
+
+def test_run_spec_validation_and_replace():
+    spec = RunSpec("oval", speed=1.2, laps=2)
+    assert spec.track.name == "oval" and spec.laps == 2 and spec.max_time_s is None
+    assert spec.time_limit_s == pytest.approx(1.6 * 2 * spec.track.length / 1.2 + 5.0)
+    assert RunSpec(spec.track, max_time_s=3.0).time_limit_s == 3.0
+    bad = {"speed": [0, -1.0, math.nan, math.inf, "1"], "laps": [0, 1.5, math.nan, math.inf],
+           "start": [1.0, -0.1, math.nan], "direction": ["up"], "lighting": ["dark"],
+           "latency_ms": [-1, math.nan], "actuation_ms": [-1, math.inf], "lateral": [0.6, math.nan],
+           "heading": [math.nan], "max_time_s": [-1.0, math.nan], "seed": [1.5, "a"],
+           "obstacles": [[(0.0, 0.0)], [(0.0, 0.0, -1.0)], [(0.0, math.nan, 0.1)]]}
+    for name, values in bad.items():
+        for v in values:
+            with pytest.raises(ConfigError) as err:
+                RunSpec("oval", **{name: v})
+            assert len(str(err.value).splitlines()) == 1
+            key = "latency_ms" if name == "actuation_ms" else name
+            assert key.split("_")[0] in str(err.value), (name, v, err.value)
+    with pytest.raises(ConfigError):
+        dataclasses.replace(spec, speed=-1.0)            # replace() checks again
+    with pytest.raises(TypeError, match="BagRecorder"):
+        run_closed_loop(step_controller, "oval", record="x")
+
+
+class Spy(Observer):
+    """Logs every call it gets."""
+
+    lenses = ("right",)
+
+    def __init__(self, fail_at=None):
+        self.calls, self.fail_at = [], fail_at
+
+    def start(self, world):
+        self.calls.append(("start",))
+
+    def on_frame(self, k, stamp_ns, images, state):
+        self.calls.append(("frame", k, stamp_ns, tuple(sorted(images))))
+
+    def on_command(self, stamp_ns, cmd, latency_s, state, car):
+        self.calls.append(("command", stamp_ns, cmd, latency_s))
+        if len(self.calls) == self.fail_at:
+            raise KeyboardInterrupt
+
+    def close(self):
+        self.calls.append(("close",))
+
+    def abort(self):
+        self.calls.append(("abort",))
+
+
+def test_observers_see_frames_then_commands_and_end_closed_or_aborted(tmp_path):
+    track = load_track("oval")
+    spy = Spy()
+    r = run_closed_loop(step_controller, track, max_time_s=0.2, latency_ms=40, observers=[spy])
+    n = len(r.trace["t"])
+    expected = [("start",)]
+    for k in range(n):
+        stamp = EPOCH_NS + k * DT_NS
+        expected += [("frame", k, stamp, ("right",)), ("command", stamp, r.trace["steer_cmd"][k], 0.04)]
+    assert spy.calls == expected + [("close",)]           # the spy's lens is rendered for it only
+    # a run that raises (here Ctrl-C from an observer) aborts every observer, the recorder's bag too
+    spy, bag = Spy(fail_at=5), tmp_path / "bag"
+    with pytest.raises(KeyboardInterrupt):
+        run_closed_loop(step_controller, track, max_time_s=1.0, observers=[BagRecorder(bag), spy])
+    assert spy.calls[-1] == ("abort",) and ("close",) not in spy.calls
+    assert not bag.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_recorder_message_order(tmp_path):
+    """Per step: both images at capture, the steering at capture + latency, odometry at capture."""
+    from rosbags.highlevel import AnyReader
+    from lib.data.log import typestore
+
+    track = load_track("oval")
+    path = tmp_path / "run"
+    r = run_closed_loop(pure_pursuit(track), track, max_time_s=0.2, latency_ms=30,
+                        observers=[BagRecorder(path, "mcap")])
+    with AnyReader([path], default_typestore=typestore(False)) as reader:
+        got = [(c.topic, t) for c, t, _ in reader.messages()]
+    assert sorted(got, key=lambda m: m[1]) == got
+    cmds = [t for topic, t in got if topic not in (config.TOPIC_LEFT, config.TOPIC_RIGHT)
+            and not topic.endswith("odom")]
+    odom = [t for topic, t in got if topic.endswith("odom")]
+    frames = [t for topic, t in got if topic == config.TOPIC_LEFT]
+    assert frames == odom == [EPOCH_NS + k * DT_NS for k in range(len(r.trace["t"]))]
+    assert cmds == [f + 30_000_000 for f in frames]

@@ -9,10 +9,11 @@ from __future__ import annotations
 import time
 
 from lib import config
+from lib.control.pursuit import pure_pursuit
+from lib.sim.camera import camera_for
 from lib.sim.car import Car
 from lib.sim.track import load_track
-from lib.control.pursuit import pure_pursuit
-from lib.sim.world import camera_for, run_closed_loop
+from lib.sim.world import run_closed_loop
 
 GOALS = {"physics": None, "physics + left camera": 625.0, "physics + stereo + varied lighting": 375.0}
 """Steps/s each case should reach (None: no goal)."""

@@ -9,6 +9,7 @@ from lib import config
 from lib.control import make_controller
 from lib.sim.track import load_track
 from lib.sim.world import run_closed_loop
+from lib.study.recorder import BagRecorder
 
 
 def _number(kind, test, what: str):
@@ -62,13 +63,14 @@ def drive(args) -> int:
     """Run ``args`` (the parsed ``drive`` options); print the summary; return 0."""
     track = load_track(args.track)
     controller = make_controller(args.controller, track=track, seed=args.seed, speed=args.speed)
+    observers = ([BagRecorder(args.record, args.record_format, args.compressed)]
+                 if args.record else [])
     result = run_closed_loop(
         controller, track, speed=args.speed, laps=args.laps, start=args.start,
         direction=args.direction, lateral=args.lateral, heading=args.heading,
         lighting=args.lighting, seed=args.seed, latency_ms=args.latency_ms,
-        actuation_ms=args.actuation_ms, record=args.record, record_fmt=args.record_format,
-        max_time_s=args.max_time, resets=args.resets, progress=args.progress,
-        measured_latency=args.measured_latency, record_compressed=args.compressed)
+        actuation_ms=args.actuation_ms, max_time_s=args.max_time, resets=args.resets,
+        measured_latency=args.measured_latency, observers=observers, progress=args.progress)
     s = dict(result.summary, ended=result.ended, track=track.name, controller=args.controller,
              direction=args.direction, speed=args.speed, seed=args.seed)
     if args.record:

@@ -8,31 +8,42 @@ The run ends when ``laps`` laps are done, at the first off-track event or collis
 ``resets``), or at ``max_time_s``. Off-track: the car's centre beyond the lane border,
 |cte| > lane_width / 2. With ``resets`` the car is put back on the red line at the nearest point,
 heading along the driving direction at the set speed, the event is counted and the run goes on.
+
+A run is a :class:`lib.sim.spec.RunSpec`; :class:`World` steps it by hand::
+
+    world = World(RunSpec(track="oval", speed=1.2), lenses=("left",))
+    obs = world.reset()
+    while not world.done:
+        obs = world.step(controller(obs))
+    result = world.result()
+
+and :func:`run_closed_loop` does exactly that for a controller, with observers
+(:mod:`lib.sim.observers`: frame keeping here, bag recording in :mod:`lib.study.recorder`).
 """
 from __future__ import annotations
 
 import math
 import time
 from collections import deque
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass, field, fields, replace
 
-import cv2
 import numpy as np
-from lib.progress import tqdm
 
 from lib import config
 from lib.errors import ConfigError
+from lib.progress import tqdm
 from lib.sim import car as carmod
+from lib.sim.camera import camera_for  # noqa: F401 - also lib.sim.world.camera_for
 from lib.sim.car import Car
+from lib.sim.lighting import Lighting
 from lib.sim.metrics import summarize
+from lib.sim.observers import KEEP_FRAME_HW, FrameKeeper  # noqa: F401 - KEEP_FRAME_HW re-exported
+from lib.sim.spec import RunSpec
 
 EPOCH_NS = 1_700_000_000 * 1_000_000_000
 """Bag time of the run's t = 0, ns (a fixed epoch, so recordings are reproducible)."""
 DT_NS = int(round(config.DT * 1e9))
 """Control period, ns."""
-KEEP_FRAME_HW = (90, 160)
-"""(height, width) of the frames kept in RunResult.frames, pixels."""
 LENSES = ("left", "right")
 """The ZED's lenses."""
 
@@ -71,11 +82,55 @@ class RunResult:
     summary: dict
     trace: dict                   # (K,) float64 arrays: t, x, y, yaw, xc, yc, s, cte, ...
     track: object                 # the Track driven
-    params: dict                  # the run's arguments
+    params: dict                  # the run's arguments (RunSpec.params())
     frames: np.ndarray | None = None       # (F, 90, 160, 3) uint8 BGR, every keep_frames steps
     frame_index: np.ndarray | None = None  # (F,) int64: trace row of each kept frame
     ended: str = ""               # "laps" | "off_track" | "collision" | "max_time"
     events: list = field(default_factory=list)  # (t, kind) of every off-track / collision
+
+
+@dataclass(slots=True)
+class TraceRow:
+    """One control step of the 25 Hz trace: the state at t_k and the command issued on it."""
+
+    t: float              # s
+    x: float              # rear axle, m
+    y: float
+    yaw: float            # rad
+    xc: float             # the car's centre, m
+    yc: float
+    s: float              # arc length of the centre, m
+    cte: float            # m, > 0 left of the driving direction
+    heading_error: float  # rad
+    progress: float       # m along the driving direction since the start
+    steer_cmd: float      # the command issued, rad
+    steer: float          # the actual wheel angle, rad
+    v: float              # forward speed, m/s
+    yaw_rate: float       # rad/s
+    slip_front: float     # tyre slip angles, rad
+    slip_rear: float
+    latency_s: float      # capture to publication of the command, s
+
+
+TRACE_FIELDS = tuple(f.name for f in fields(TraceRow))
+"""The trace's columns (RunResult.trace keys)."""
+
+
+class Trace:
+    """The 25 Hz trace of a run: one :class:`TraceRow` appended per control step."""
+
+    def __init__(self):
+        self.rows: list[TraceRow] = []
+
+    def append(self, row: TraceRow) -> None:
+        self.rows.append(row)
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """{column: (K,) float64 array} (RunResult.trace)."""
+        return {n: np.asarray([getattr(r, n) for r in self.rows], np.float64) for n in TRACE_FIELDS}
 
 
 def wrap_angle(a: float) -> float:
@@ -83,43 +138,143 @@ def wrap_angle(a: float) -> float:
     return math.pi - (math.pi - a) % (2 * math.pi)
 
 
-def driving_sign(track, direction: str) -> int:
-    """+1 if driving ``direction`` ("ccw" | "cw") runs towards increasing s, else -1."""
-    if direction not in ("ccw", "cw"):
-        raise ConfigError(f"direction {direction!r}: expected 'ccw' or 'cw'")
-    return int(track.orientation) * (1 if direction == "ccw" else -1)
+def _check_lenses(lenses: tuple, what: str) -> tuple:
+    if not all(lens in LENSES for lens in lenses):
+        raise ConfigError(f"{what} {lenses!r}: expected lenses among 'left', 'right'")
+    return lenses
 
 
-_CAMERAS: dict = {}
+class World:
+    """The simulated car on its track for one run: ``reset()``, then ``step(command)`` until
+    ``done``.
 
+    ``lenses``: what the controller looks through (rendered at every step, with the lenses the
+    ``observers`` ask for); ``camera``: a prebuilt StereoCamera of the track (default: the cached
+    :func:`camera_for`). After ``reset()``: ``state`` (CarState), ``car``, ``k`` (the control
+    step), ``trace`` (:class:`Trace`), ``events``; ``done`` and ``ended`` ("laps" | "off_track" |
+    "collision" | "max_time") once the run is over.
+    """
 
-def camera_for(track, texture_seed: int = 0):
-    """A StereoCamera for ``track``, built once per track geometry (its floor texture is costly)."""
-    from lib.sim.camera import StereoCamera
+    def __init__(self, spec: RunSpec, lenses=LENSES, observers=(), camera=None):
+        self.spec, self.track = spec, spec.track
+        self.observers = tuple(observers)
+        wanted = set(_check_lenses(tuple(lenses), "lenses"))
+        for o in self.observers:
+            wanted |= set(_check_lenses(tuple(o.lenses), f"{type(o).__name__}.lenses"))
+        self.lenses = tuple(lens for lens in LENSES if lens in wanted)
+        self.sign = spec.sign
+        self.n_max = int(math.floor(spec.time_limit_s / config.DT + 1e-9)) + 1
+        """Control steps of a run that lasts until its time limit."""
+        self._lat_s, self._act_s = spec.latency_ms / 1000.0, spec.actuation_ms / 1000.0
+        self.camera, self.lighting, self._noise = camera, None, None
+        if self.lenses or any(o.needs_camera for o in self.observers):
+            self._vision()
+        self.car, self.state, self.obs = None, None, None
+        self.done, self.ended = False, ""
 
-    key = (track.key, texture_seed)
-    if key not in _CAMERAS:
-        if len(_CAMERAS) >= 4:
-            _CAMERAS.pop(next(iter(_CAMERAS)))
-        _CAMERAS[key] = StereoCamera(track, seed=texture_seed)
-    return _CAMERAS[key]
+    def _vision(self):
+        """The camera, the run's Lighting and one noise stream per lens and for kept frames:
+        recording both lenses or keeping frames never shifts what the controller's lens sees."""
+        if self._noise is None:
+            spec = self.spec
+            self.camera = self.camera or camera_for(self.track)
+            self.lighting = (Lighting.sample(config.make_rng(spec.seed, "lighting"))
+                             if spec.lighting == "varied" else Lighting.constant())
+            self._noise = {lens: config.make_rng(spec.seed, "frame-noise", lens)
+                           for lens in (*LENSES, "kept")}
+        return self.camera, self.lighting, self._noise
 
+    def render(self, lens: str = "left", stream: str | None = None) -> np.ndarray:
+        """The ``lens`` view of the car's current pose, noise from ``stream`` (default: the lens's)."""
+        cam, light, noise = self._vision()
+        st = self.state
+        return cam.render(st.x, st.y, st.yaw, lens=lens, lighting=light, rng=noise[stream or lens])
 
-def _check(cond: bool, msg: str) -> None:
-    if not cond:
-        raise ConfigError(msg)
+    # --- the run --------------------------------------------------------------------------
+    def reset(self) -> Observation:
+        """Place the car at the spec's start; tell the observers; return the first Observation."""
+        spec, tr = self.spec, self.track
+        self.car, self.progress, self.s_prev = None, 0.0, 0.0
+        self._place(spec.start * tr.length, spec.lateral, spec.heading)
+        self.s_prev = tr.project(*self.car.centre())[0]
+        for x, y, r in spec.obstacles:
+            self.car.add_obstacle(x, y, r)
+        self.k, self.n_sub, self.pending = 0, 0, deque()
+        self.trace, self.events = Trace(), []
+        self.off_track = self.collisions = self._collisions_seen = 0
+        self.done, self.ended = False, ""
+        for o in self.observers:
+            o.start(self)
+        return self._observe()
 
+    def step(self, command: float, latency_s: float | None = None) -> Observation:
+        """Issue ``command`` (steering, rad) on the current frames, published ``latency_s``
+        (default: the spec's latency) after their capture; run the physics to the next control
+        step and return its Observation. When this ends the run (``done``), the physics stops
+        and the current Observation is returned again."""
+        if self.done or self.state is None:
+            raise RuntimeError("the run is over or not started: call reset() first")
+        st, k, car, spec = self.state, self.k, self.car, self.spec
+        t = k * config.DT
+        cmd = float(command)
+        lat = self._lat_s if latency_s is None else latency_s
+        if not math.isfinite(cmd):
+            raise ConfigError(f"controller returned a non-finite steering angle {cmd} at t={t:.2f} s")
+        due = self.n_sub + int(round((lat + self._act_s) * carmod.PHYSICS_HZ))
+        if self.pending and due < self.pending[-1][0]:
+            due = self.pending[-1][0]           # commands never overtake each other
+        self.pending.append((due, cmd))
+        cx, cy = car.centre()
+        self.trace.append(TraceRow(t, st.x, st.y, st.yaw, cx, cy, st.s, st.cte, st.heading_error,
+                                   st.progress, cmd, st.steer, st.v, st.yaw_rate, car.slip_front,
+                                   car.slip_rear, lat))
+        stamp = EPOCH_NS + k * DT_NS
+        for o in self.observers:
+            o.on_command(stamp, cmd, lat, st, car)
+        # --- end of run? ---
+        if st.progress >= spec.laps * self.track.length:
+            return self._end("laps")
+        bad = None
+        if abs(st.cte) > self.track.lane_width / 2:
+            self.off_track += 1
+            bad = "off_track"
+        elif car.collisions > self._collisions_seen:
+            self.collisions += 1
+            self._collisions_seen = car.collisions
+            bad = "collision"
+        if bad:
+            self.events.append((t, bad))
+            if not spec.resets:
+                return self._end(bad)
+            self._place(st.s + (0.0 if bad == "off_track" else self.sign * carmod.LENGTH))
+            self.s_prev = self.track.project(*car.centre())[0]
+            self._collisions_seen = car.collisions
+        if k == self.n_max - 1:
+            return self._end("max_time")
+        # --- physics until t_{k+1} ---
+        pending = self.pending
+        for _ in range(carmod.SUBSTEPS):
+            while pending and pending[0][0] <= self.n_sub:
+                car.command(pending.popleft()[1])
+            car.step()
+            self.n_sub += 1
+        self.k += 1
+        return self._observe()
 
-class _Run:
-    """The mutable state of one run (the car, the delay line, progress)."""
+    def result(self, wall_time_s: float = math.nan, keeper: FrameKeeper | None = None) -> RunResult:
+        """The run so far as a RunResult (frames from ``keeper``)."""
+        trace = self.trace.arrays()
+        summary = summarize(trace, self.track.length, self.off_track, self.collisions, wall_time_s)
+        frames, index = keeper.arrays() if keeper is not None else (None, None)
+        return RunResult(summary, trace, self.track, self.spec.params(), frames, index,
+                         self.ended, list(self.events))
 
-    def __init__(self, track, sign: int, speed: float):
-        self.track, self.sign, self.speed = track, sign, speed
-        self.car = None
-        self.s_prev = 0.0
-        self.progress = 0.0
+    # --- parts ----------------------------------------------------------------------------
+    def _end(self, kind: str) -> Observation:
+        self.done, self.ended = True, kind
+        return self.obs
 
-    def place(self, s: float, lateral: float = 0.0, heading: float = 0.0) -> None:
+    def _place(self, s: float, lateral: float = 0.0, heading: float = 0.0) -> None:
         """Put the car's centre at arc length s, ``lateral`` m left of the driving direction."""
         tr = self.track
         px, py = tr.point(s % tr.length)
@@ -128,185 +283,76 @@ class _Run:
         yaw = h + heading
         x, y = cx - carmod.B_REAR * math.cos(yaw), cy - carmod.B_REAR * math.sin(yaw)
         if self.car is None:
-            self.car = Car(x, y, yaw, self.speed)
+            self.car = Car(x, y, yaw, self.spec.speed)
         else:
-            self.car.place(x, y, yaw, self.speed)
+            self.car.place(x, y, yaw, self.spec.speed)
 
-    def observe(self) -> CarState:
-        """The car's state now, and the progress since the last call."""
-        tr, car = self.track, self.car
+    def _observe(self) -> Observation:
+        """The state at control step k (progress since the last call), its frames, the observers."""
+        tr, car, sign = self.track, self.car, self.sign
         cx, cy = car.centre()
         s, offset = tr.project(cx, cy, hint=self.s_prev)
         ds = (s - self.s_prev + tr.length / 2) % tr.length - tr.length / 2
-        self.progress += self.sign * ds
+        self.progress += sign * ds
         self.s_prev = s
         x, y, yaw = car.pose()
         u, _, r = car.velocity_body()
-        h = tr.heading(s) + (0.0 if self.sign > 0 else math.pi)
-        return CarState(x, y, yaw, u, s, self.sign * offset, wrap_angle(yaw - h), self.sign,
-                        car.steer, r, self.progress)
+        h = tr.heading(s) + (0.0 if sign > 0 else math.pi)
+        st = self.state = CarState(x, y, yaw, u, s, sign * offset, wrap_angle(yaw - h), sign,
+                                   car.steer, r, self.progress)
+        images = {lens: self.render(lens) for lens in self.lenses}
+        stamp = EPOCH_NS + self.k * DT_NS
+        for o in self.observers:
+            o.on_frame(self.k, stamp, images, st)
+        self.obs = Observation(self.k * config.DT, images.get("left"), images.get("right"), st)
+        return self.obs
 
 
-def run_closed_loop(controller, track="paper", speed: float = config.SPEED_LOW, laps: int = 1,
-                    start: float = 0.0, direction: str = "ccw", lateral: float = 0.0,
-                    heading: float = 0.0, lighting: str = "constant", seed: int = 0,
-                    latency_ms: float = 0.0, actuation_ms: float = 0.0, record=None,
-                    record_fmt: str = "sqlite3", max_time_s: float | None = None,
-                    resets: bool = False, progress: bool = False, *,
-                    measured_latency: bool = False, keep_frames: int = 0,
-                    obstacles=(), record_compressed: bool = False,
-                    camera=None) -> RunResult:
-    """Drive ``controller`` (obs -> steering rad) around ``track`` and measure the run.
+def run_closed_loop(controller, spec=None, *, observers=(), keep_frames: int = 0,
+                    progress: bool = False, camera=None, **fields) -> RunResult:
+    """Drive ``controller`` (obs -> steering rad) through one run and measure it.
 
-    start: arc-length fraction in [0, 1); direction: "ccw" | "cw" (geometric); lateral: m left of
-    the line; heading: rad relative to the driving direction; lighting: "constant" | "varied"
-    (one Lighting per run from make_rng(seed, "lighting")); latency_ms / actuation_ms: delays
-    (measured_latency=True uses the controller's measured compute time instead of latency_ms);
-    record: a bag path (both lenses, steering at capture + latency, odometry at 25 Hz);
-    keep_frames: keep every n-th left frame, downsampled to 160x90 (0 = none); obstacles:
-    (x, y, radius) static circles, m; camera: a prebuilt StereoCamera for this track.
+    ``spec``: a :class:`RunSpec`, or its track (name, path or Track) with the other RunSpec
+    fields as keywords (``run_closed_loop(c, "oval", speed=1.2, laps=3)``; keywords given with
+    a RunSpec replace its fields). The controller's ``cameras`` attribute (default both) names
+    the lenses it looks through; its ``reset()``, if any, is called first. ``observers``
+    (:mod:`lib.sim.observers`) see every frame and command, e.g. a
+    :class:`lib.study.recorder.BagRecorder`; each is closed at the end, or aborted if the run
+    raises (KeyboardInterrupt included). ``keep_frames``: keep every n-th left frame,
+    downsampled to 160x90, in RunResult.frames (0 = none); ``camera``: a prebuilt StereoCamera.
     """
-    from lib.sim.track import Track, load_track
-
-    if not isinstance(track, Track):
-        track = load_track(track)
-    _check(math.isfinite(speed) and speed > 0, f"speed {speed}: must be > 0 m/s")
-    _check(int(laps) == laps and laps >= 1, f"laps {laps}: must be an integer >= 1")
-    _check(0.0 <= start < 1.0, f"start {start}: must be an arc-length fraction in [0, 1)")
-    _check(lighting in ("constant", "varied"), f"lighting {lighting!r}: expected 'constant' or 'varied'")
-    _check(latency_ms >= 0 and actuation_ms >= 0, "latency_ms and actuation_ms must be >= 0")
-    _check(int(keep_frames) == keep_frames and keep_frames >= 0, "keep_frames must be an integer >= 0")
-    _check(abs(lateral) < track.lane_width / 2, f"lateral {lateral}: must lie inside the lane "
-           f"(|lateral| < {track.lane_width / 2:g} m)")
-    sign = driving_sign(track, direction)
-    laps = int(laps)
-    if max_time_s is None:
-        max_time_s = 1.6 * laps * track.length / speed + 5.0
-    _check(max_time_s >= 0, f"max_time_s {max_time_s}: must be >= 0 (0 = one frame)")
-    params = dict(track=track.name, speed=speed, laps=laps, start=start, direction=direction,
-                  lateral=lateral, heading=heading, lighting=lighting, seed=seed,
-                  latency_ms=latency_ms, actuation_ms=actuation_ms, resets=resets,
-                  max_time_s=max_time_s, measured_latency=measured_latency,
-                  record=str(record) if record else None)
-
-    lenses = tuple(getattr(controller, "cameras", LENSES))
-    _check(all(l in LENSES for l in lenses), f"controller.cameras {lenses!r}: expected lenses "
-           "among 'left', 'right'")
-    if record:
-        lenses = LENSES
-    need_camera = bool(lenses) or keep_frames > 0
-    cam, light, noise_rng = None, None, None
-    if need_camera:
-        from lib.sim.camera import Lighting
-
-        cam = camera or camera_for(track)
-        light = (Lighting.sample(config.make_rng(seed, "lighting")) if lighting == "varied"
-                 else Lighting.constant())
-        # one noise stream per lens and one for kept animation frames: recording both lenses or
-        # keeping frames never shifts what the controller's lens sees
-        noise_rng = {l: config.make_rng(seed, "frame-noise", l) for l in (*LENSES, "kept")}
-
-    run = _Run(track, sign, speed)
-    run.place(start * track.length, lateral, heading)
-    run.s_prev = track.project(*run.car.centre())[0]
-    for x, y, r in obstacles:
-        run.car.add_obstacle(x, y, r)
+    if "record" in fields:
+        raise TypeError("run_closed_loop(record=...) moved to an observer: "
+                        "observers=[lib.study.recorder.BagRecorder(path, fmt, compressed)]")
+    if isinstance(spec, RunSpec):
+        spec = replace(spec, **fields) if fields else spec
+    else:
+        spec = RunSpec(**fields) if spec is None else RunSpec(spec, **fields)
+    lenses = _check_lenses(tuple(getattr(controller, "cameras", LENSES)), "controller.cameras")
+    keeper = FrameKeeper(keep_frames) if keep_frames != 0 else None
+    world = World(spec, lenses, (*observers, *([keeper] if keeper else [])), camera)
     if callable(getattr(controller, "reset", None)):
         controller.reset()
-
-    writer = None
-    if record:
-        from lib.data import DriveLogWriter
-
-        writer = DriveLogWriter(Path(record), fmt=record_fmt, compressed=record_compressed)
-    n_max = int(math.floor(max_time_s / config.DT + 1e-9)) + 1
-    names = ("t", "x", "y", "yaw", "xc", "yc", "s", "cte", "heading_error", "progress",
-             "steer_cmd", "steer", "v", "yaw_rate", "slip_front", "slip_rear", "latency_s")
-    rows = {k: [] for k in names}
-    kept, kept_idx, events = [], [], []
-    pending: deque = deque()
-    lat_s, act_s = latency_ms / 1000.0, actuation_ms / 1000.0
-    half = track.lane_width / 2
-    ended, n_sub, collisions_seen, off_track, collisions = "max_time", 0, 0, 0, 0
-    car = run.car
-    bar = tqdm(total=n_max, desc="drive", disable=not progress, leave=False)
+    bar = tqdm(total=world.n_max, desc="drive", disable=not progress, leave=False)
     wall0 = time.perf_counter()
     try:
-        for k in range(n_max):
-            t = k * config.DT
-            st = run.observe()
-            imgs = {l: cam.render(st.x, st.y, st.yaw, lens=l, lighting=light, rng=noise_rng[l])
-                    for l in lenses}
-            if keep_frames and k % keep_frames == 0:
-                img = imgs.get("left")
-                if img is None:
-                    img = cam.render(st.x, st.y, st.yaw, lens="left", lighting=light,
-                                     rng=noise_rng["kept"])
-                kept.append(cv2.resize(img, KEEP_FRAME_HW[::-1], interpolation=cv2.INTER_AREA))
-                kept_idx.append(k)
-            if writer is not None:            # frames as captured, before the controller sees them
-                stamp = EPOCH_NS + k * DT_NS
-                for l in LENSES:
-                    writer.write_image(l, stamp, imgs[l])
-            obs = Observation(t, imgs.get("left"), imgs.get("right"), st)
+        obs = world.reset()
+        while not world.done:
             c0 = time.perf_counter()
-            cmd = float(controller(obs))
-            lat = time.perf_counter() - c0 if measured_latency else lat_s
-            if not math.isfinite(cmd):
-                raise ConfigError(f"controller returned a non-finite steering angle {cmd} at t={t:.2f} s")
-            due = n_sub + int(round((lat + act_s) * carmod.PHYSICS_HZ))
-            if pending and due < pending[-1][0]:
-                due = pending[-1][0]          # commands never overtake each other
-            pending.append((due, cmd))
-            cx, cy = car.centre()
-            for name, val in zip(names, (t, st.x, st.y, st.yaw, cx, cy, st.s, st.cte,
-                                         st.heading_error, st.progress, cmd, st.steer, st.v,
-                                         st.yaw_rate, car.slip_front, car.slip_rear, lat)):
-                rows[name].append(val)
-            if writer is not None:
-                writer.write_steering(stamp + int(round(lat * 1e9)), cmd, speed)
-                u, v, r = car.velocity_body()
-                writer.write_odom(stamp, st.x, st.y, st.yaw, u, v, r)
+            cmd = controller(obs)
+            lat = time.perf_counter() - c0 if spec.measured_latency else None
+            obs = world.step(cmd, lat)
             bar.update()
-            # --- end of run? ---
-            if st.progress >= laps * track.length:
-                ended = "laps"
-                break
-            bad = None
-            if abs(st.cte) > half:
-                off_track += 1
-                bad = "off_track"
-            elif car.collisions > collisions_seen:
-                collisions += 1
-                collisions_seen = car.collisions
-                bad = "collision"
-            if bad:
-                events.append((t, bad))
-                if not resets:
-                    ended = bad
-                    break
-                run.place(st.s + (0.0 if bad == "off_track" else sign * carmod.LENGTH))
-                run.s_prev = track.project(*car.centre())[0]
-                collisions_seen = car.collisions
-            if k == n_max - 1:
-                break
-            # --- physics until t_{k+1} ---
-            for _ in range(carmod.SUBSTEPS):
-                while pending and pending[0][0] <= n_sub:
-                    car.command(pending.popleft()[1])
-                car.step()
-                n_sub += 1
     except BaseException:
-        if writer is not None:
-            writer.abort()
+        for o in world.observers:
+            try:
+                o.abort()
+            except Exception:       # the run's own error matters more
+                pass
         raise
     finally:
         bar.close()
     wall = time.perf_counter() - wall0
-    if writer is not None:
-        writer.close()
-    trace = {k: np.asarray(v, np.float64) for k, v in rows.items()}
-    summary = summarize(trace, track.length, off_track, collisions, wall)
-    return RunResult(summary, trace, track, params,
-                     np.stack(kept) if kept else None,
-                     np.asarray(kept_idx, np.int64) if kept else None, ended, events)
+    for o in world.observers:
+        o.close()
+    return world.result(wall, keeper)

@@ -18,6 +18,7 @@ from lib.progress import tqdm
 from lib.sim.track import load_track
 from lib.sim.world import run_closed_loop
 from lib.study.grids import build_controller
+from lib.study.recorder import BagRecorder
 
 
 @dataclass(frozen=True)
@@ -54,7 +55,7 @@ def record_specs(profile: Profile | None = None) -> list[RecordSpec]:
             RecordSpec("human_cw", "manual", p.human_frames, "cw", 0.75, s + 400)]
 
 
-RECORDING_CODE = ("sim", "control", "config.py", "data")
+RECORDING_CODE = ("sim", "control", "config.py", "data", "study/recorder.py")
 """Parts of lib whose change makes recorded data stale."""
 
 
@@ -78,9 +79,9 @@ def record_set(spec: RecordSpec, folder: Path, track: str = "paper",
         result = run_closed_loop(controller, track=trk, speed=speed, laps=10_000,
                                  start=(spec.start + 0.37 * run) % 1.0, direction=spec.direction,
                                  lighting="constant", seed=seed, latency_ms=latency,
-                                 actuation_ms=config.ACTUATION_MS, record=path,
+                                 actuation_ms=config.ACTUATION_MS,
                                  max_time_s=(remaining - 1 + unpaired) * config.DT,
-                                 record_compressed=True)
+                                 observers=[BagRecorder(path, compressed=True)])
         total += int(result.summary["frames"]) - unpaired
         bags.append(path)
         run += 1

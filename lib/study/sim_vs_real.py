@@ -13,7 +13,8 @@ import numpy as np
 from lib import config
 from lib.data.dataset import to_real_format
 from lib.errors import DataError
-from lib.sim.camera import CAM_X, Lighting, StereoCamera
+from lib.sim.camera import CAM_X, StereoCamera
+from lib.sim.lighting import Lighting
 
 REAL_FOLDER = config.REAL_TRAIN_DIRS[0]
 """The real folder shown (PD-driven, both lenses), relative to the real data root."""
