@@ -28,3 +28,7 @@ class TrackError(RacecarError):
 
 class CheckpointError(RacecarError):
     """A checkpoint that is corrupt, unsafe, or of another model."""
+
+
+class OutputError(RacecarError):
+    """An output path that cannot be written (a folder, under a file, read-only) or is in use."""
