@@ -5,15 +5,21 @@ import json
 from pathlib import Path
 
 from lib.data.sources import CAMERAS
+from lib.errors import DataError
 from lib.learning.evaluate import WITHIN_DEG, evaluate_checkpoint
+from lib.progress import interactive
 
 
 def _cmd_evaluate(args) -> int:
     """``python -m lib evaluate``: score a checkpoint on drive logs."""
     result = evaluate_checkpoint(args.model, list(args.data), camera=args.camera,
-                                 progress=not args.json)
+                                 progress=not args.json and interactive())
     if args.json:
-        print(json.dumps(result, indent=1))
+        try:
+            text = json.dumps(result, indent=1, allow_nan=False)  # NaN is not JSON: never print it
+        except ValueError:
+            raise DataError(f"{args.model}: a metric is NaN or infinite; not printed as JSON") from None
+        print(text)
     else:
         print(f"{result['model_name']} {args.model} on {result['data']}: MSE {result['mse']:.3e} "
               f"rad^2, RMSE {result['rmse_deg']:.2f} deg, {result['within_5deg']:.1f} % within "

@@ -7,9 +7,30 @@ from pathlib import Path
 from lib import config
 from lib.data.sources import CAMERAS
 from lib.errors import ConfigError
-from lib.learning.train import fit
+from lib.learning.train import SEED_MAX, fit
 from lib.models import MODEL_NAMES
 from lib.models.pilotnet import NODE_MODES, ODE_METHODS, VARIANTS
+from lib.progress import interactive
+
+MAX_EPOCHS = 10_000
+"""Largest ``--epochs`` (the paper trains 15 to 100)."""
+
+
+def int_arg(lo: int, hi: int):
+    """An argparse type: an integer in ``lo..hi`` (bounds included), else a one-line error.
+
+    Shared by the commands that take counts and seeds (``train``, ``bench``).
+    """
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"{text}: must be in {lo}..{hi}")
+        return value
+    parse.__name__ = "integer"
+    return parse
 
 
 def _cmd_train(args) -> int:
@@ -25,7 +46,7 @@ def _cmd_train(args) -> int:
     profile = config.get_profile(args.profile)
     res = fit(args.model, cfg, list(args.data), profile, args.out, camera=args.camera,
               augment=args.augment, epochs=args.epochs, seed=args.seed, resume=not args.fresh,
-              progress=not args.quiet)
+              progress=not args.quiet and interactive())  # no bar fragments in logs or pipes
     m = res.val_metrics
     done = f"resumed at epoch {res.resumed_from}" if res.resumed_from else "fresh start"
     print(f"{args.model} ({profile.name} profile, {done}): best epoch {res.best_epoch}/"
@@ -49,10 +70,12 @@ def register(subparsers) -> None:
     p.add_argument("--variant", choices=VARIANTS, help="cnn_lstm: true sequence or stacked frames")
     p.add_argument("--solver", choices=ODE_METHODS, help="cnn_node: fixed-step ODE solver")
     p.add_argument("--mode", choices=NODE_MODES, help="cnn_node: (a) evolved feature, (b) ODE-RNN")
-    p.add_argument("--epochs", type=int, help="override the profile's epochs")
-    p.add_argument("--seed", type=int, help="override the profile's seed")
+    p.add_argument("--epochs", type=int_arg(1, MAX_EPOCHS),
+                   help=f"override the profile's epochs (1..{MAX_EPOCHS})")
+    p.add_argument("--seed", type=int_arg(0, SEED_MAX), help=f"override the profile's seed (0..{SEED_MAX})")
     p.add_argument("--augment", action=argparse.BooleanOptionalAction, default=None,
                    help="x3 brightness augmentation of the training split (default: cnn only)")
     p.add_argument("--fresh", action="store_true", help="ignore a saved state; train from scratch")
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress bars (there are none when stderr is not a terminal)")
     p.set_defaults(func=_cmd_train)

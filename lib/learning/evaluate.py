@@ -16,7 +16,7 @@ from torch.utils.data import DataLoader
 from lib import config
 from lib.data.dataset import TorchFrames, build_frameset
 from lib.data.sources import load_logs
-from lib.errors import DataError
+from lib.errors import CheckpointError, DataError
 from lib.models.checkpoint import load_checkpoint
 from lib.progress import tqdm
 
@@ -97,11 +97,19 @@ def checkpoint_frameset(ckpt: dict, logs_or_frameset, camera: str = "both", prog
 
 def evaluate_checkpoint(path, logs_or_frameset, camera: str = "both", batch_size: int = 256,
                         progress: bool = True) -> dict:
-    """Metrics of the checkpoint at ``path`` on logs (paths or DriveLogs) or a FrameSet."""
+    """Metrics of the checkpoint at ``path`` on logs (paths or DriveLogs) or a FrameSet.
+
+    The checkpoint is loaded and checked before any data is read (no bar starts for a bad file);
+    predictions that are not finite are a CheckpointError, never a NaN score.
+    """
     model, ckpt = load_checkpoint(path)
     fs = checkpoint_frameset(ckpt, logs_or_frameset, camera, progress)
     pre = ckpt["preprocess"]
     pred = predict(model, fs, np.float32(pre["mean"]), np.float32(pre["std"]), batch_size, progress)
+    bad = int(np.count_nonzero(~np.isfinite(pred)))
+    if bad:
+        raise CheckpointError(f"{path}: the model predicts NaN or infinite steering for {bad} of "
+                              f"{pred.size} samples of {fs.description}")
     return {**metrics(pred, sample_labels(fs)), "model_name": ckpt["model_name"],
             "checkpoint": str(path), "data": fs.description}
 
