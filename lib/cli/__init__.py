@@ -12,12 +12,12 @@ import signal
 import sys
 import threading
 
-from lib.cli import bench, data, drive, evaluate, train
+from lib.cli import bench, data, drive, evaluate, record, train
 from lib.errors import RacecarError
 
-COMMAND_MODULES = (data, drive, train, evaluate, bench)
+COMMAND_MODULES = (data, drive, record, train, evaluate, bench)
 """Modules that register sub-commands, in the order of ``--help``: info and import-real, drive,
-train, evaluate, bench."""
+record-sets, train, evaluate, bench."""
 
 
 class OneLineParser(argparse.ArgumentParser):

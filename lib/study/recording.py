@@ -89,15 +89,16 @@ def record_set(spec: RecordSpec, folder: Path, track: str = "paper",
 
 
 def ensure_datasets(profile: Profile | None = None, track: str = "paper",
-                    force: bool = False) -> dict[str, list[Path]]:
+                    force: bool = False, root: Path | None = None) -> dict[str, list[Path]]:
     """The simulated data sets of the profile: {set name: [bag paths]}, recorded if missing or stale.
 
-    A manifest ``data/<profile>/manifest.json`` holds the specs and a hash of the simulator and
-    controller code; when either changes, the sets are recorded again.
+    The bags (both lenses, steering, odometry) go under ``root`` (default
+    ``<work dir>/data/<profile>``); a manifest ``manifest.json`` there holds the specs and a hash
+    of the simulator and controller code; when either changes, the sets are recorded again.
     """
     profile = profile or get_profile()
-    return _ensure_sets(config.data_dir() / profile.name, record_specs(profile), track,
-                        config.SPEED_LOW, force)
+    root = Path(root) if root is not None else config.data_dir() / profile.name
+    return _ensure_sets(root, record_specs(profile), track, config.SPEED_LOW, force)
 
 
 FAST_SETS = ("human_ccw_fast", "human_cw_fast")
