@@ -141,6 +141,25 @@ BAD = {
     "too_tight": ({"centerline": circle(0.8)}, r"curvature radius 0\.80 m .* below the 1\.00 m"),
     "lane_edges": ({"centerline": circle(1.2), "lane_width": 2.4}, "lane edges cross themselves"),
     "overlap": ({"centerline": peanut()}, "comes within 0.4"),
+    # what the simulator cannot hold (issue 15): refused before anything big is allocated
+    "texture_30m": ({"centerline": circle(30)}, r"floor texture of .* over the 512 MiB budget"),
+    "texture_100m": ({"centerline": circle(100)}, r"over the 512 MiB budget"),
+    "radius_1e4": ({"centerline": circle(1e4)}, r"beyond the ±1000 m coordinate range"),
+    "offset_1e12": ({"centerline": circle(3, cx=1e12)}, r"beyond the ±1000 m coordinate range"),
+    "too_many_points": ({"centerline": circle(3, n=10_001)}, r"10001 centerline points, over the 10000"),
+    "too_long": ({"centerline": [[0, 0], [900, 0], [900, 900], [0, 900]] * 2},
+                 r"long, over the 2000 m maximum"),
+    "wide_lane": ({"centerline": circle(3), "lane_width": 6.0}, r"over the 5 m maximum"),
+    "int_400_digits": ('{"centerline": [[' + "9" * 400 + ', 0], [1, 0], [1, 1], [0, 1]]}',
+                       "point 0 is not a finite number"),
+    "width_400_digits": ('{"centerline": [[0, 0], [3, 0], [3, 3], [0, 3]], "lane_width": '
+                         + "9" * 400 + "}", "lane_width is not a finite number"),
+    "int_5000_digits": ('{"centerline": [[' + "9" * 5000 + ', 0], [1, 0], [1, 1], [0, 1]]}',
+                        "not a usable JSON file"),
+    "deep_nesting": ("[" * 100_000 + "]" * 100_000, "nested too deeply"),
+    "deep_centerline": ('{"centerline": ' + "[" * 100_000 + "]" * 100_000 + "}", "nested too deeply"),
+    "huge_file": ('{"centerline": [[0, 0], [3, 0], [3, 3], [0, 3]], "pad": "' + "x" * 1_000_000 + '"}',
+                  "over the 1000000 byte maximum"),
 }
 
 
@@ -153,6 +172,27 @@ def test_bad_files_are_rejected_with_one_line_naming_the_file(tmp_path, case):
     msg = str(info.value)
     assert msg.startswith(str(path)) and "\n" not in msg
     assert isinstance(info.value, RacecarError)
+
+
+def test_size_limits_are_checked_before_allocating(tmp_path):
+    """A 200 000-point or 100 m track fails in well under a second, the budget sits between a
+    usable and a too large floor, and the estimate matches the texture actually built."""
+    import time
+
+    from lib.sim import texture
+
+    t0 = time.perf_counter()
+    for pts in (circle(5, n=200_000), circle(100), circle(1e4), circle(3, cx=1e12)):
+        with pytest.raises(TrackError):
+            Track(pts, source="big")
+    assert time.perf_counter() - t0 < 2.0
+    ok = Track(circle(8))                                   # 8 m radius: within the budget
+    est = texture.texture_bytes(ok.bounds, ok.lane_width, ok.border_width)
+    assert est <= texture.TEXTURE_BUDGET_BYTES
+    paper = load_track("paper")
+    h, w = texture.texture_shape(paper.bounds, paper.lane_width, paper.border_width)
+    img = texture.floor_texture(paper).image
+    assert img.shape[:2] == (h, w)
 
 
 def test_unreadable_files(tmp_path):

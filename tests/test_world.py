@@ -335,3 +335,30 @@ def test_recorder_message_order(tmp_path):
     frames = [t for topic, t in got if topic == config.TOPIC_LEFT]
     assert frames == odom == [EPOCH_NS + k * DT_NS for k in range(len(r.trace["t"]))]
     assert cmds == [f + 30_000_000 for f in frames]
+
+
+def test_run_spec_limits():
+    """Issue 15: every field bounded to what the car and the track allow, one-line errors."""
+    from lib.sim import spec as specmod
+
+    track = load_track("oval")
+    for kwargs, pattern in ((dict(speed=specmod.MAX_SPEED + 0.01), "at most 3 m/s"),
+                            (dict(speed=10 ** 400), "at most 3 m/s"),
+                            (dict(heading=math.pi + 0.01), r"\[-pi, pi\]"),
+                            (dict(heading=1e300), r"\[-pi, pi\]"),
+                            (dict(latency_ms=1000.5), "at most 1000 ms"),
+                            (dict(actuation_ms=1e300), "at most 1000 ms"),
+                            (dict(laps=specmod.MAX_LAPS + 1), "at most 10000"),
+                            (dict(laps=10 ** 5000), "at most 10000"),
+                            (dict(laps=1000), "over the 3600 s maximum"),
+                            (dict(max_time_s=3600.5), "at most 3600 s"),
+                            (dict(obstacles=[(50.0, 50.0, 0.1)] * 1001), "at most 1000")):
+        with pytest.raises(ConfigError, match=pattern) as err:
+            RunSpec(track, **kwargs)
+        assert "\n" not in str(err.value) and len(str(err.value)) < 200
+    # the longest allowed: laps bounded by the time limit only when it is the default
+    spec = RunSpec(track, laps=specmod.MAX_LAPS, max_time_s=specmod.MAX_RUN_S, speed=3.0,
+                   heading=-math.pi, latency_ms=1000, actuation_ms=1000)
+    assert World(spec, lenses=()).n_max == 90_001
+    with pytest.raises(ConfigError, match="over the 10000 maximum"):   # 90 001 frames kept
+        run_closed_loop(step_controller, spec, keep_frames=1)

@@ -32,6 +32,8 @@ from lib.errors import ConfigError
 
 KEEP_FRAME_HW = (90, 160)
 """(height, width) of the frames kept in RunResult.frames, pixels."""
+MAX_KEPT_FRAMES = 10_000
+"""Most frames a FrameKeeper keeps in one run (10 000 x 43 kB = 432 MB)."""
 
 
 class Observer:
@@ -75,6 +77,10 @@ class FrameKeeper(Observer):
         self.index: list = []
 
     def start(self, world) -> None:
+        n = -(-world.n_max // self.every)
+        if n > MAX_KEPT_FRAMES:
+            raise ConfigError(f"keep_frames {self.every}: {n} frames of a {world.n_max}-step run, "
+                              f"over the {MAX_KEPT_FRAMES} maximum (keep fewer)")
         self.world, self.frames, self.index = world, [], []
 
     def on_frame(self, k: int, stamp_ns: int, images: dict, state) -> None:

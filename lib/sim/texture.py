@@ -60,6 +60,33 @@ BLUR = 1.0
 """Gaussian blur of the finished texture, px (tape and grout edges are soft in real frames)."""
 CACHE_SIZE = 4
 """Textures kept in memory."""
+TEXTURE_BYTES_PER_PX = 30
+"""Peak memory per texture pixel of a track's camera, bytes: building the texture takes ≈ 16 B/px
+(float32 noise fields beside the uint8 image), rendering under two lightings ≈ 28 B/px (the lit
+texture pyramids and shadow maps of the last two lightings), measured on 5 and 10 m circles."""
+TEXTURE_BUDGET_BYTES = 512 * 2**20
+"""Most memory one track's floor texture and camera may take (:func:`texture_bytes`), bytes:
+512 MiB ≈ 17.9 Mpx, e.g. a 21 m square of floor (the paper track's is 3.3 Mpx, ≈ 100 MB)."""
+
+
+def texture_shape(bounds, lane_width: float, border_width: float, res: float = TEXTURE_RES,
+                  margin: float = MARGIN) -> tuple[float, float]:
+    """(height, width) px of the floor texture of a centreline with ``bounds`` (xmin, ymin, xmax,
+    ymax) m, as floats (inf for absurd sizes): computed before anything is allocated."""
+    reach = lane_width / 2 + border_width + margin
+    xmin, ymin, xmax, ymax = bounds
+    return (math.ceil((ymax - ymin + 2 * reach) / res) + 1.0,
+            math.ceil((xmax - xmin + 2 * reach) / res) + 1.0)
+
+
+def texture_bytes(bounds, lane_width: float, border_width: float) -> float:
+    """Estimated peak memory of the texture and camera of such a track, bytes (float)."""
+    with np.errstate(over="ignore"):
+        try:
+            h, w = texture_shape(bounds, lane_width, border_width)
+        except (OverflowError, ValueError):   # inf / nan extents
+            return math.inf
+    return float(h) * float(w) * TEXTURE_BYTES_PER_PX
 
 
 @dataclass
@@ -127,8 +154,8 @@ def render_floor(track, seed: int = 0, res: float = TEXTURE_RES, margin: float =
     reach = track.lane_width / 2 + track.border_width + margin
     xmin, ymin, xmax, ymax = track.bounds
     x0, y1 = xmin - reach, ymax + reach
-    w = int(math.ceil((xmax - xmin + 2 * reach) / res)) + 1
-    h = int(math.ceil((ymax - ymin + 2 * reach) / res)) + 1
+    h, w = (int(v) for v in texture_shape(track.bounds, track.lane_width, track.border_width,
+                                          res, margin))
     tex = FloorTexture(np.empty((h, w, 3), np.uint8), x0, y1, res, tuple(WALL_BGR), key=f"{track.key}-{seed}")
     A = tex.world_to_px
 

@@ -12,7 +12,14 @@ length and rejects, with a one-line :class:`~lib.errors.TrackError` naming the f
   than ``lane_width + border_width``);
 - a curvature radius below ``MIN_RADIUS`` = 1.0 m: the car turns no tighter than
   ``WHEELBASE / tan(STEER_LIMIT)`` ≈ 0.92 m, and 1.0 m leaves a margin for tracking errors;
-- lane edges that would cross themselves (``lane_width / 2 + border_width`` ≥ the radius).
+- lane edges that would cross themselves (``lane_width / 2 + border_width`` ≥ the radius);
+- what the simulator cannot hold: a file over :data:`MAX_FILE_BYTES` (1 MB), JSON nested deeper
+  than Python parses or with integers too large for a float; more than :data:`MAX_POINTS`
+  (10 000) points; a coordinate beyond ±:data:`MAX_COORD` (1 km); a centerline longer than
+  :data:`MAX_LENGTH` (2 km); widths over :data:`MAX_WIDTH` (5 m); a floor texture (the track's
+  bounding box plus lanes and margin, at 5 mm/px) whose camera would take more than
+  ``lib.sim.texture.TEXTURE_BUDGET_BYTES`` (512 MiB) - all checked before anything is smoothed
+  or allocated.
 
 Arc length ``s`` is periodic (any real s is taken modulo ``length``); ``offset`` > 0 is left of
 the tangent; curvature > 0 turns left.
@@ -25,12 +32,13 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
 from lib import config
 from lib.errors import TrackError
+from lib.sim.segments import centerline_from_segments  # noqa: F401 - re-exported
+from lib.sim.texture import TEXTURE_BUDGET_BYTES, TEXTURE_BYTES_PER_PX, texture_bytes
 
 DEFAULTS = {"lane_width": 0.9, "line_width": 0.05, "border_width": 0.04}
 """Default tape geometry of docs/REFERENCE.md (track format), m."""
@@ -40,6 +48,17 @@ CAR_MIN_RADIUS = config.WHEELBASE / math.tan(config.STEER_LIMIT)
 """Tightest turn of the car at full steering, m (≈ 0.92)."""
 MIN_RADIUS = 1.0
 """Smallest curvature radius a track may have, m (the car's limit plus a margin)."""
+MAX_FILE_BYTES = 1_000_000
+"""Largest track file, bytes (10 000 points take ≈ 0.4 MB)."""
+MAX_POINTS = 10_000
+"""Most centerline points of a track."""
+MAX_COORD = 1000.0
+"""Largest |x| or |y| of a centerline point, m."""
+MAX_LENGTH = 2000.0
+"""Longest centerline (its polygon through the points), m; a track within the texture budget is
+far shorter (< 500 m), this bounds the smoothing's work before the budget is checked."""
+MAX_WIDTH = 5.0
+"""Widest lane, line or border, m."""
 TRACKS_DIR = Path(__file__).resolve().parent / "tracks"
 """Folder of the built-in tracks (``<name>.json``)."""
 BUILTIN_TRACKS = {p.stem: p for p in sorted(TRACKS_DIR.glob("*.json"))}
@@ -64,9 +83,12 @@ class Track:
                  border_width: float = DEFAULTS["border_width"], source: str = "<track>"):
         self.name, self.source = str(name), str(source)
         self.lane_width, self.line_width, self.border_width = (
-            float(lane_width), float(line_width), float(border_width))
+            _to_float(v, k, self.source) for v, k in ((lane_width, "lane_width"),
+                                                       (line_width, "line_width"),
+                                                       (border_width, "border_width")))
         pts = _check_points(points, self.source)
         _check_widths(self.lane_width, self.line_width, self.border_width, self.source)
+        _check_size(pts, self.lane_width, self.border_width, self.source)
         self.points = pts
         """The control points as given, (n, 2) m."""
         digest = json.dumps([np.round(pts, 6).tolist(), self.lane_width, self.line_width,
@@ -245,6 +267,23 @@ def _is_number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
+def _show(v) -> str:
+    """``v`` as JSON for an error message, at most 40 characters (huge ints included)."""
+    try:
+        text = json.dumps(v, default=str)
+    except (ValueError, RecursionError):
+        text = "<a value too large to print>"
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _to_float(v, what: str, source: str) -> float:
+    """``float(v)``, or a TrackError for a value no float holds (e.g. a 400-digit integer)."""
+    try:
+        return float(v)
+    except (OverflowError, TypeError, ValueError):
+        raise TrackError(f"{source}: {what} is not a finite number: {_show(v)}") from None
+
+
 def _check_points(points, source: str) -> np.ndarray:
     """The centreline as an (n, 2) float array (closing duplicate dropped), or TrackError."""
     if isinstance(points, np.ndarray):
@@ -252,12 +291,18 @@ def _check_points(points, source: str) -> np.ndarray:
     if not isinstance(points, (list, tuple)):
         raise TrackError(f"{source}: 'centerline' must be a list of [x, y] points, "
                          f"not {type(points).__name__}")
+    if len(points) > MAX_POINTS:
+        raise TrackError(f"{source}: {len(points)} centerline points, over the {MAX_POINTS} maximum")
     for n, p in enumerate(points):
         if not (isinstance(p, (list, tuple)) and len(p) == 2 and all(_is_number(v) for v in p)):
             raise TrackError(f"{source}: centerline point {n} is not an [x, y] pair of numbers: "
-                             f"{json.dumps(p, default=str)[:40]}")
-        if not all(math.isfinite(v) for v in p):
-            raise TrackError(f"{source}: centerline point {n} is not finite: {p}")
+                             f"{_show(p)}")
+        xy = [_to_float(v, f"centerline point {n}", source) for v in p]
+        if not all(math.isfinite(v) for v in xy):
+            raise TrackError(f"{source}: centerline point {n} is not finite: {_show(p)}")
+        if not all(abs(v) <= MAX_COORD for v in xy):
+            raise TrackError(f"{source}: centerline point {n} {_show(p)} lies beyond the "
+                             f"±{MAX_COORD:g} m coordinate range")
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     if len(pts) > 1 and np.allclose(pts[0], pts[-1], rtol=0, atol=1e-9):
         pts = pts[:-1]  # an explicitly closed loop
@@ -274,9 +319,27 @@ def _check_widths(lane: float, line: float, border: float, source: str) -> None:
     for key, v in (("lane_width", lane), ("line_width", line), ("border_width", border)):
         if not (math.isfinite(v) and v > 0):
             raise TrackError(f"{source}: {key} must be a positive number of metres, got {v}")
+        if v > MAX_WIDTH:
+            raise TrackError(f"{source}: {key} {v:g} m is over the {MAX_WIDTH:g} m maximum")
     if line >= lane / 2 or border >= lane / 2:
         raise TrackError(f"{source}: line_width {line} m and border_width {border} m must be "
                          f"less than half the lane_width {lane} m")
+
+
+def _check_size(pts: np.ndarray, lane: float, border: float, source: str) -> None:
+    """Refuse a centerline too long to smooth or whose floor texture would exceed the memory
+    budget (from the points' bounding box, before anything is allocated)."""
+    length = float(np.linalg.norm(np.diff(np.vstack([pts, pts[:1]]), axis=0), axis=1).sum())
+    if length > MAX_LENGTH:
+        raise TrackError(f"{source}: the centerline is {length:.0f} m long, over the "
+                         f"{MAX_LENGTH:g} m maximum")
+    bounds = (*pts.min(axis=0), *pts.max(axis=0))
+    need = texture_bytes(bounds, lane, border)
+    if need > TEXTURE_BUDGET_BYTES:
+        w, h = bounds[2] - bounds[0], bounds[3] - bounds[1]
+        raise TrackError(f"{source}: a {w:.1f} x {h:.1f} m track needs a floor texture of "
+                         f"≈ {need / 2**20:.0f} MiB ({TEXTURE_BYTES_PER_PX} B/px at 5 mm/px), over "
+                         f"the {TEXTURE_BUDGET_BYTES / 2**20:.0f} MiB budget")
 
 
 def _smooth(pts: np.ndarray, step: float = RESAMPLE_STEP):
@@ -308,8 +371,8 @@ def track_from_dict(data, source: str = "<dict>") -> Track:
     for key, default in DEFAULTS.items():
         v = data.get(key, default)
         if not _is_number(v):
-            raise TrackError(f"{source}: {key} must be a number of metres, got {json.dumps(v)[:40]}")
-        kwargs[key] = float(v)
+            raise TrackError(f"{source}: {key} must be a number of metres, got {_show(v)}")
+        kwargs[key] = _to_float(v, key, source)
     name = data.get("name", Path(source).stem)
     if not isinstance(name, str) or not name:
         raise TrackError(f"{source}: 'name' must be a non-empty string")
@@ -320,7 +383,11 @@ def read_track_file(path: str | os.PathLike) -> Track:
     """Load and validate the track file at ``path``."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        with open(path, "rb") as f:
+            raw = f.read(MAX_FILE_BYTES + 1)
+        if len(raw) > MAX_FILE_BYTES:
+            raise TrackError(f"{path}: over the {MAX_FILE_BYTES} byte maximum of a track file")
+        text = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise TrackError(f"{path}: not a text (UTF-8 JSON) file") from None
     except OSError as exc:
@@ -329,6 +396,10 @@ def read_track_file(path: str | os.PathLike) -> Track:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise TrackError(f"{path}: not JSON ({exc.msg}, line {exc.lineno} column {exc.colno})") from None
+    except RecursionError:
+        raise TrackError(f"{path}: JSON nested too deeply") from None
+    except ValueError as exc:       # e.g. an integer of more than 4300 digits
+        raise TrackError(f"{path}: not a usable JSON file ({str(exc).splitlines()[0][:80]})") from None
     return track_from_dict(data, source=str(path))
 
 
@@ -349,49 +420,3 @@ def load_track(track: "str | os.PathLike | Track") -> Track:
         raise TrackError(f"{text}: no such track file, and not a built-in track "
                          f"(built-in: {', '.join(BUILTIN_TRACKS)})")
     return read_track_file(path)
-
-
-def centerline_from_segments(segments: Sequence[Sequence], step: float = 0.25, blend: float = 0.0,
-                             start=(0.0, 0.0, 0.0)) -> np.ndarray:
-    """Points every ~``step`` m along straights and arcs -> (n, 2) m (a tool to design tracks).
-
-    ``segments``: ``("S", length)`` or ``("L" | "R", radius, degrees)``, driven from ``start``
-    = (x, y, heading rad). ``blend`` > 0 averages the curvature over that many metres (smooth
-    transition curves instead of curvature steps); a closed loop's small closing error is then
-    spread linearly along it. The built-in tracks were made with it (their files keep the list).
-    """
-    h_ds = 0.002
-    kappa = []
-    for seg in segments:
-        if any(not _is_number(v) or v < 0 for v in seg[1:]) or (seg[0] != "S" and seg[1] <= 0):
-            raise TrackError(f"segment {seg!r}: lengths, radii and angles must be positive")
-        if seg[0] == "S":
-            kappa.append(np.zeros(int(round(seg[1] / h_ds))))
-        elif seg[0] in ("L", "R"):
-            turn = math.radians(seg[2]) * (1.0 if seg[0] == "L" else -1.0)
-            n = max(1, int(round(abs(turn) * seg[1] / h_ds)))
-            kappa.append(np.full(n, turn / (n * h_ds)))  # exact total turn
-        else:
-            raise TrackError(f"segment {seg!r}: the kind must be 'S', 'L' or 'R'")
-    kappa = np.concatenate(kappa)
-    heading = float(start[2]) + np.cumsum(kappa) * h_ds
-    closed = abs(_wrap(heading[-1] - start[2])) < 1e-6
-    if blend > 0:
-        w = max(1, int(round(blend / h_ds)))
-        kernel = np.ones(w) / w
-        if closed:
-            kappa = np.convolve(np.concatenate([kappa[-w:], kappa, kappa[:w]]), kernel, "same")[w:-w]
-        else:
-            kappa = np.convolve(kappa, kernel, "same")
-        blended = np.cumsum(kappa) * h_ds
-        heading = blended + np.mean(heading - blended)  # = the box-averaged heading
-    mid = heading - 0.5 * kappa * h_ds
-    xy = np.cumsum(np.stack([np.cos(mid), np.sin(mid)], axis=1) * h_ds, axis=0)
-    xy = np.vstack([[0.0, 0.0], xy]) + np.asarray(start[:2], float)
-    if closed and np.linalg.norm(xy[-1] - xy[0]) < 0.05 * len(xy) * h_ds:
-        xy -= np.linspace(0.0, 1.0, len(xy))[:, None] * (xy[-1] - xy[0])
-    n = max(4, int(round((len(xy) - 1) * h_ds / step)))
-    pts = xy[np.round(np.linspace(0, len(xy) - 1, n + 1)).astype(int)]
-    if np.linalg.norm(pts[-1] - pts[0]) < step / 2:  # the loop closed
-        pts = pts[:-1]
-    return pts
