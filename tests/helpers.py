@@ -180,7 +180,7 @@ def bad_bag(tmp_path, case):
             w.write_image("left", T0, frames(1, 4, 4)[0])
             w.write_message(config.TOPIC_STEER, STEERING_TYPE, T0 + 1,
                             w.steering_msg(T0 + 1, float(case), 0.6))
-        return path, {}, f"is {float(case)}, not a finite angle"
+        return path, {}, f"steering command 1 .*steering {float(case)} is not finite"
     if case == "mixed_sizes":
         with DriveLogWriter(path, fmt) as w:
             w.write_steering(T0, 0.0, 0.6)

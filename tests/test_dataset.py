@@ -9,7 +9,7 @@ import torch
 from helpers import PERIOD, T0, frames, make_log
 from lib import config
 from lib.data.dataset import (FrameSet, TorchFrames, brightness, build_frameset, check_separate,
-                              normalize, resize_frame, sequence_index, split_train_val,
+                              crop_box, normalize, resize_frame, sequence_index, split_train_val,
                               to_real_format, zscore_stats)
 from lib.data.real import read_real_folder
 from lib.errors import DataError
@@ -24,8 +24,15 @@ def test_to_real_format_is_the_authors_crop_and_resize():
     assert out.shape == (224, 224, 3) and out.dtype == np.uint8 and np.array_equal(out, want)
     real = frames(1, 224, 224)[0]
     assert to_real_format(real) is real
-    with pytest.raises(DataError, match="480x360"):
-        to_real_format(np.zeros((360, 480, 3), np.uint8))
+    vga = frames(1, 480, 640, seed=5)[0]  # any size: the bottom 32:9 band, full width
+    assert np.array_equal(to_real_format(vga),
+                          cv2.resize(vga[300:480], (224, 224), interpolation=cv2.INTER_AREA))
+    assert crop_box(720, 1280) == (360, 720, 0, 1280) and crop_box(360, 640) == (180, 360, 0, 640)
+    assert crop_box(100, 1000) == (0, 100, 322, 678)  # wider than 32:9: full height, centre
+    square = frames(1, 448, 448, seed=6)[0]  # a real frame at another resolution: resized
+    assert np.array_equal(to_real_format(square),
+                          cv2.resize(square, (224, 224), interpolation=cv2.INTER_AREA))
+    assert to_real_format(frames(1, 3, 7)[0]).shape == (224, 224, 3)
     with pytest.raises(DataError, match="uint8"):
         to_real_format(np.zeros((224, 224, 3), np.float32))
 

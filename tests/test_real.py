@@ -103,7 +103,7 @@ def test_bad_real_folders(tmp_path):
 
     folder = make_real_folder(tmp_path, n=2, name="broken")
     sorted(folder.glob("*.jpg"))[0].write_bytes(b"not a jpeg")
-    with pytest.raises(BagError, match="not a readable JPEG"):
+    with pytest.raises(BagError, match=r"broken.csv:1: .*\.jpg: not JPEG data"):
         read_real_folder(folder)
 
     empty = tmp_path / "empty"

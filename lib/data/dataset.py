@@ -5,8 +5,9 @@ a row of ``FrameSet.index`` (T frame indices, oldest first) plus a brightness sh
 (``FrameSet.shift``, grey levels, 0 for the original). The paper's x3 augmentation adds, for
 every sample, a brighter (+BRIGHTNESS_DELTA) and a darker (-BRIGHTNESS_DELTA) copy that shares
 its frames. The one preprocessing chain, offline and live: :func:`to_real_format` (640x360 ->
-rows 180:360 -> 224x224, as the authors made their real frames) -> :func:`resize_frame` ->
-:func:`normalize` (z-score with statistics of the training split).
+rows 180:360 -> 224x224, as the authors made their real frames; other sizes: the same 32:9
+bottom band) -> :func:`resize_frame` -> :func:`normalize` (z-score with statistics of the
+training split).
 """
 from __future__ import annotations
 
@@ -34,17 +35,47 @@ def _check_image(img, what: str) -> np.ndarray:
     return img
 
 
+def crop_box(h: int, w: int) -> tuple[int, int, int, int]:
+    """(row0, row1, col0, col1) of the band :func:`to_real_format` keeps of an h x w frame."""
+    r0, r1 = config.REAL_CROP_ROWS
+    aspect = config.FRAME_W / (r1 - r0)            # 640 / 180: the authors' band, 32:9
+    band_h = int(round(w / aspect))
+    if band_h <= h:                                # the bottom band, full width
+        return h - max(band_h, 1), h, 0, w
+    band_w = max(int(round(h * aspect)), 1)        # wider than 32:9: full height, centre
+    c0 = (w - band_w) // 2
+    return 0, h, c0, c0 + band_w
+
+
 def to_real_format(img: np.ndarray) -> np.ndarray:
-    """A 640x360 ZED frame -> rows 180:360 -> (224, 224, 3) uint8 (INTER_AREA); 224x224 passes."""
+    """A camera frame of any size -> (224, 224, 3) uint8, the authors' real-frame format.
+
+    The authors made their real frames from the 640x360 ZED frames as rows 180:360 (the lower
+    half: ground and tape, no horizon) resized to 224x224 (cv2.INTER_AREA). Policy for every
+    size (h, w), decided to keep the geometry of that rule:
+
+    - a 224x224 frame is already in real format and passes unchanged (the same array);
+    - any other square frame is a real-format frame at another resolution: resized to 224x224;
+    - any other frame is a camera frame: the kept band is that of the frame scaled to 640 px
+      wide keeping its aspect, then cut to its bottom 180 rows, i.e. the bottom ``round(w * 9 /
+      32)`` rows over the full width (a 32:9 band; 640x360 -> rows 180:360 exactly, 640x480 ->
+      rows 300:480, 1280x720 -> rows 360:720). A frame wider than 32:9 keeps its full height
+      and the centre ``round(h * 32 / 9)`` columns. The band is resized to 224x224 with
+      cv2.INTER_AREA in one step (no intermediate rescale), see :func:`crop_box`.
+
+    The band therefore always has the authors' aspect and the same horizontal field of view as
+    the frame; a camera with another vertical field of view or mounting sees a different strip
+    of ground, which no crop can undo.
+    """
     img = _check_image(img, "to_real_format")
     side = config.REAL_SIZE
-    if img.shape[:2] == (side, side):
+    h, w = img.shape[:2]
+    if (h, w) == (side, side):
         return img
-    if img.shape[:2] == (config.FRAME_H, config.FRAME_W):
-        r0, r1 = config.REAL_CROP_ROWS
-        return cv2.resize(img[r0:r1], (side, side), interpolation=cv2.INTER_AREA)
-    raise DataError(f"to_real_format: frame of {img.shape[1]}x{img.shape[0]} pixels: expected a "
-                    f"{config.FRAME_W}x{config.FRAME_H} ZED frame or a {side}x{side} real frame")
+    if h == w:
+        return cv2.resize(img, (side, side), interpolation=cv2.INTER_AREA)
+    r0, r1, c0, c1 = crop_box(h, w)
+    return cv2.resize(img[r0:r1, c0:c1], (side, side), interpolation=cv2.INTER_AREA)
 
 
 def resize_frame(img_224: np.ndarray, size_hw) -> np.ndarray:
@@ -200,7 +231,12 @@ def build_frameset(logs, size_hw, seq_len: int = 1, camera: str = "both", satura
     cat = (lambda key: np.concatenate([getattr(log, key)[idx] for log, idx in parts]))
     stamps, labels = cat("stamps_ns").astype(np.int64), cat("steering").astype(np.float32)
     if not np.all(np.isfinite(labels)):
-        raise DataError(f"build_frameset: {np.sum(~np.isfinite(labels))} labels are not finite")
+        for log, idx in parts:
+            bad = np.flatnonzero(~np.isfinite(np.asarray(log.steering[idx], np.float32)))
+            if bad.size:
+                raise DataError(f"{log.source}: {bad.size} steering label(s) not finite as "
+                                f"float32, the first at frame {int(idx[bad[0]])} "
+                                f"({float(log.steering[idx[bad[0]]])!r})")
     if saturate:
         labels = saturate_steering(labels)
     cams = cat("camera").astype(str)
@@ -328,5 +364,5 @@ class TorchFrames(_TorchDataset):
 
 
 __all__ = ["FrameSet", "TorchFrames", "brightness", "build_frameset", "check_separate",
-           "normalize", "resize_frame", "saturate_steering", "sequence_index", "split_train_val",
-           "to_real_format", "zscore_stats"]
+           "crop_box", "normalize", "resize_frame", "saturate_steering", "sequence_index",
+           "split_train_val", "to_real_format", "zscore_stats"]

@@ -12,6 +12,7 @@ the thread pool of JPEG decoding. Routing a path to its reader is :func:`lib.dat
 """
 from __future__ import annotations
 
+import math
 import os
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import nullcontext
@@ -23,7 +24,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from lib.errors import BagError
-from lib.progress import tqdm
+from lib.progress import interactive, tqdm
 
 IMAGE_TYPE = "sensor_msgs/msg/Image"
 """Raw image message type."""
@@ -49,6 +50,11 @@ JPEG_QUALITY = 90
 """JPEG quality of the writer's compressed images."""
 CAMERAS = ("both", "left", "right")
 """Lens choices of the readers: "both" keeps every camera of a log."""
+MAX_ABS_STEERING = math.pi / 2
+"""Largest |steering label| a reader accepts, rad (the car's limit is 0.34; raw labels of the
+authors reach 0.8): beyond it a label is garbage (e.g. 1e308, +inf once in float32)."""
+MAX_ABS_SPEED = 50.0
+"""Largest |speed| a reader accepts, m/s (the 1/10 car drives at 0.6 - 2 m/s)."""
 
 # The .msg texts of ackermann_msgs (ROS1 and ROS2 share them; comments dropped).
 ACKERMANN_DRIVE_MSG = """\
@@ -70,9 +76,31 @@ def why(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {text[:200]}"
 
 
+def label_problem(angle: float, speed: float) -> str:
+    """What is wrong with a steering label (rad) and speed (m/s); "" when both are usable."""
+    if not math.isfinite(angle):
+        return f"steering {angle} is not finite"
+    if not math.isfinite(speed):
+        return f"speed {speed} is not finite"
+    if abs(angle) > MAX_ABS_STEERING:
+        return f"steering {angle!r} rad is beyond +-{MAX_ABS_STEERING:.4f} rad"
+    if abs(speed) > MAX_ABS_SPEED:
+        return f"speed {speed!r} m/s is beyond +-{MAX_ABS_SPEED} m/s"
+    return ""
+
+
 def default_threads() -> int:
     """Threads for JPEG decoding and resizing: up to 4, never more than the CPUs."""
     return max(1, min(4, os.cpu_count() or 1))
+
+
+def progress_bar(progress: bool, **kwargs):
+    """A tqdm bar of the data readers: drawn only on a terminal, and only after 0.5 s.
+
+    Off a terminal (CI logs, pipes, captured stderr) it is silent, and an error raised before
+    its first redraw leaves no bar fragment on stderr.
+    """
+    return tqdm(disable=not (progress and interactive()), leave=False, delay=0.5, **kwargs)
 
 
 def parallel_map(fn: Callable, items: Sequence, threads: int | None = None, desc: str = "",
@@ -82,7 +110,12 @@ def parallel_map(fn: Callable, items: Sequence, threads: int | None = None, desc
     pool = ThreadPoolExecutor(threads) if threads > 1 and len(items) >= 16 else None
     with pool or nullcontext():
         results = pool.map(fn, items) if pool else map(fn, items)
-        return list(tqdm(results, total=len(items), desc=desc, disable=not progress, leave=False))
+        with progress_bar(progress, total=len(items), desc=desc) as bar:
+            out = []
+            for r in results:
+                out.append(r)
+                bar.update()
+            return out
 
 
 @lru_cache(maxsize=2)

@@ -6,22 +6,27 @@ suffix is the left lens. Quirks handled (see racecar-real/README.md): CSV names 
 only with a ``_resized`` suffix (found and counted in ``DriveLog.n_renamed``); labels beyond
 +-0.34 rad (kept raw here, saturated by the dataset); uneven frame rate (the dataset breaks
 sequences at gaps).
+
+Refused, in one line naming the CSV line and file: labels that are not finite or beyond
+:data:`~lib.data.log.MAX_ABS_STEERING` / :data:`~lib.data.log.MAX_ABS_SPEED`, two rows of one
+image (same camera and stamp), images that are not regular files or are not complete JPEG /
+PNG data of the kind their suffix says (rules of :mod:`lib.data.images`), mixed image sizes.
 """
 from __future__ import annotations
 
 import csv
-import math
+import io
 import os
 import re
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from lib import config
-from lib.data.log import CAMERAS, DriveLog, parallel_map
+from lib.data.images import MAX_TEXT_BYTES, read_image_file, read_regular_file
+from lib.data.log import CAMERAS, DriveLog, label_problem, parallel_map
 from lib.data.rosbag_write import DriveLogWriter
 from lib.errors import BagError
 
@@ -43,6 +48,11 @@ class RealRows:
     stamps_ns: np.ndarray  # (N,) int64
     camera: np.ndarray     # (N,) str
     n_renamed: int         # CSV names found only under their _resized name
+    lines: np.ndarray      # (N,) int64 CSV line of each image
+
+    def where(self, i: int) -> str:
+        """``CSV:line: image file`` of frame ``i``, for error messages."""
+        return f"{self.csv}:{self.lines[i]}: {self.files[i]}"
 
 
 def stamp_from_name(name: str) -> tuple[int, str]:
@@ -73,14 +83,19 @@ def scan_real_folder(folder, camera: str = "both", max_frames: int = 0) -> RealR
     folder = Path(folder)
     if camera not in CAMERAS:
         raise BagError(f"{folder}: camera {camera!r}: choose one of {', '.join(CAMERAS)}")
+    if isinstance(max_frames, bool) or not isinstance(max_frames, (int, np.integer)) \
+            or max_frames < 0:
+        raise BagError(f"{folder}: max_frames={max_frames!r}: expected an integer >= 0 "
+                       "(0 = all frames)")
     path = _find_csv(folder)
     on_disk = set(os.listdir(folder))
-    files, steer, speed, stamps, cams = [], [], [], [], []
+    files, steer, speed, stamps, cams, line_nos = [], [], [], [], [], []
+    seen: dict = {}  # (camera, stamp) -> CSV line
     renamed = 0
     try:
-        with open(path, newline="", encoding="utf-8") as fh:
-            lines = list(csv.reader(fh))
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        text = read_regular_file(path, MAX_TEXT_BYTES, "CSV").decode("utf-8")
+        lines = list(csv.reader(io.StringIO(text, newline="")))
+    except (UnicodeDecodeError, csv.Error) as exc:
         raise BagError(f"{path}: cannot read the CSV: {type(exc).__name__}: {exc}") from None
     for no, row in enumerate(lines, 1):
         if not row or not "".join(row).strip():
@@ -94,12 +109,18 @@ def scan_real_folder(folder, camera: str = "both", max_frames: int = 0) -> RealR
         except ValueError:
             raise BagError(f"{where}: steering {row[1]!r} / speed {row[2]!r}: "
                            "not a number") from None
-        if not (math.isfinite(angle) and math.isfinite(spd)):
-            raise BagError(f"{where}: steering {row[1]} / speed {row[2]} is not finite")
+        problem = label_problem(angle, spd)
+        if problem:
+            raise BagError(f"{where}: {problem} (steering {row[1].strip()!r}, speed "
+                           f"{row[2].strip()!r})")
         try:
             ns, cam = stamp_from_name(name)
         except ValueError as exc:
             raise BagError(f"{where}: {exc}") from None
+        if (cam, ns) in seen:
+            raise BagError(f"{where}: {name} is the {cam} frame of the same instant as line "
+                           f"{seen[cam, ns]} (a duplicate row)")
+        seen[cam, ns] = no
         if name not in on_disk:
             stem, dot, ext = name.rpartition(".")
             alt = f"{stem}_resized.{ext}"
@@ -109,7 +130,7 @@ def scan_real_folder(folder, camera: str = "both", max_frames: int = 0) -> RealR
             name, renamed = alt, renamed + 1
         if camera in ("both", cam):
             files.append(folder / name), steer.append(angle), speed.append(spd)
-            stamps.append(ns), cams.append(cam)
+            stamps.append(ns), cams.append(cam), line_nos.append(no)
     if not files:
         raise BagError(f"{path}: no frames of camera {camera!r} listed")
     stamps_a, cams_a = np.asarray(stamps, np.int64), np.asarray(cams)
@@ -122,33 +143,34 @@ def scan_real_folder(folder, camera: str = "both", max_frames: int = 0) -> RealR
         order = order[rank < max_frames]
     return RealRows(folder, path, [files[i] for i in order],
                     np.asarray(steer, np.float32)[order], np.asarray(speed, np.float32)[order],
-                    stamps_a[order], cams_a[order], renamed)
+                    stamps_a[order], cams_a[order], renamed,
+                    np.asarray(line_nos, np.int64)[order])
 
 
-def _read_image(path: Path) -> np.ndarray:
-    """(H, W, 3) uint8 BGR of one image file; BagError if it cannot be decoded."""
+def _read_image(rows: RealRows, i: int, first: np.ndarray | None = None
+                ) -> tuple[np.ndarray, bytes]:
+    """(BGR image, file bytes) of frame ``i``; BagError naming the CSV line and the file when it
+    is not a complete image of its suffix's kind, or not of ``first``'s size."""
     try:
-        buf = np.fromfile(path, np.uint8)
-    except OSError as exc:
-        raise BagError(f"{path}: cannot read: {exc}") from None
-    img = cv2.imdecode(buf, cv2.IMREAD_COLOR) if buf.size else None
+        img, data, problem = read_image_file(rows.files[i])
+    except BagError as exc:
+        raise BagError(f"{rows.csv}:{rows.lines[i]}: {exc}") from None
     if img is None:
-        raise BagError(f"{path}: not a readable JPEG/PNG image")
-    return img
+        raise BagError(f"{rows.where(i)}: {problem}")
+    if first is not None and img.shape != first.shape:
+        raise BagError(f"{rows.where(i)}: image of mixed size {img.shape[1]}x{img.shape[0]}"
+                       f" in one log ({rows.files[0].name} is "
+                       f"{first.shape[1]}x{first.shape[0]})")
+    return img, data
 
 
 def _load_images(rows: RealRows, threads: int | None, progress: bool) -> np.ndarray:
     """(N, H, W, 3) uint8 BGR images of ``rows``; BagError on mixed sizes."""
-    first = _read_image(rows.files[0])
+    first = _read_image(rows, 0)[0]
     out = np.empty((len(rows.files), *first.shape), np.uint8)
 
     def load(i: int) -> None:
-        img = first if i == 0 else _read_image(rows.files[i])
-        if img.shape != first.shape:
-            raise BagError(f"{rows.files[i]}: image of mixed size {img.shape[1]}x{img.shape[0]}"
-                           f" in one log ({rows.files[0].name} is "
-                           f"{first.shape[1]}x{first.shape[0]})")
-        out[i] = img
+        out[i] = first if i == 0 else _read_image(rows, i, first)[0]
 
     parallel_map(load, range(len(rows.files)), threads, desc=f"read {rows.folder.name}",
                  progress=progress)
@@ -192,21 +214,21 @@ def import_real(folder, out, fmt: str = "sqlite3", camera: str = "both",
     gives back the CSV's labels exactly. Where two frames of one instant carry different labels
     (left and right rows of a few instants do), the later one is stamped 1 ns later, frame and
     command alike. Images go to the ZED left / right ``.../compressed`` topics.
+
+    Every image is read (regular files only) and decoded before it is written: one that is not
+    a complete JPEG / PNG of its suffix's kind, or not of the first image's size, stops the
+    import with a BagError naming its CSV line and file, and ``out`` never appears.
     """
     rows = scan_real_folder(folder, camera, max_frames)
     order = np.lexsort((np.asarray(rows.camera), rows.stamps_ns))  # time order for the bag
+    first = _read_image(rows, int(order[0]))[0]
     with DriveLogWriter(out, fmt=fmt, compressed=True) as w:
         last, last_label = -1, None
         for i in order:
             ns, label = int(rows.stamps_ns[i]), float(rows.steering[i])
             if ns < last or (ns == last and label != last_label):
                 ns = last + 1
-            try:
-                data = rows.files[i].read_bytes()
-            except OSError as exc:
-                raise BagError(f"{rows.files[i]}: cannot read ({exc.strerror or exc})") from None
-            if not data:
-                raise BagError(f"{rows.files[i]}: empty image file")
+            data = _read_image(rows, int(i), first)[1]
             kind = "png" if rows.files[i].suffix.lower() == ".png" else "jpeg"
             w.write_compressed(str(rows.camera[i]), ns, data, kind)
             w.write_steering(ns, label, float(rows.speed[i]))

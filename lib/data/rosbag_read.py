@@ -6,25 +6,29 @@ encoded), check the message counts, pair, then put the frames in (camera, stamp)
 decode the compressed ones on a thread pool.
 
 Every failure of rosbags, sqlite, mcap or the codecs on a bad file is re-raised as a
-:class:`~lib.errors.BagError` naming the file; nothing else escapes the readers. Real CSV +
+:class:`~lib.errors.BagError` naming the file; nothing else escapes the readers. Image checks
+are :mod:`lib.data.images`'s; only regular files are opened (no FIFO, no device). The
+metadata's message counts size the raw-frame buffer only up to what the storage files can
+hold (an inflated ``message_count`` is then refused by the count check, not by a petabyte
+allocation). Real CSV +
 JPEG folders are not bags: :func:`lib.data.sources.open_log` routes them to
 :mod:`lib.data.real`.
 """
 from __future__ import annotations
 
+import os
+import stat
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable
 
-import cv2
 import numpy as np
 
-from lib.data.log import (COMPRESSED_FORMATS, COMPRESSED_TYPE, IMAGE_TYPES, RAW_ENCODINGS,
-                          STEERING_TYPE, DriveLog, camera_of_topic, log_format, pair_latest,
-                          parallel_map, typestore, why)
+from lib.data.images import decode_compressed, decode_message, message_info
+from lib.data.log import (IMAGE_TYPES, STEERING_TYPE, DriveLog, camera_of_topic, label_problem,
+                          log_format, pair_latest, parallel_map, progress_bar, typestore, why)
 from lib.errors import BagError
-from lib.progress import tqdm
 
 ALL_TOPICS = "*"
 """``image_topic`` value meaning every image topic of the bag (used by :func:`bag_info`)."""
@@ -48,9 +52,21 @@ class _Reader:
 
         self.path, self.fmt = path, fmt
         self.where = str(path)
+        files = [path]
         if path.is_dir():  # name the storage files too: rosbags' messages often do not
-            files = sorted(p.name for p in path.iterdir() if p.suffix in (".db3", ".mcap"))
-            self.where += f" ({', '.join(files) or 'no storage file'})"
+            files = sorted(p for p in path.iterdir() if p.suffix in (".db3", ".mcap"))
+            self.where += f" ({', '.join(p.name for p in files) or 'no storage file'})"
+            files.append(path / "metadata.yaml")
+        self.storage_bytes = 0  # what the storage holds: a bound on what its messages can hold
+        for f in files:  # rosbags would block on a FIFO and read a device without end
+            try:
+                st = os.stat(f)
+            except OSError as exc:
+                raise BagError(f"{f}: cannot open {fmt} bag: {why(exc)}") from None
+            if not stat.S_ISREG(st.st_mode):
+                raise BagError(f"{f}: {'a FIFO' if stat.S_ISFIFO(st.st_mode) else 'not a file'}"
+                               f", not a regular file of a {fmt} bag; refused")
+            self.storage_bytes += st.st_size
         try:
             self.reader = AnyReader([path], default_typestore=typestore(False))
             self.reader.open()
@@ -113,52 +129,6 @@ def _choose(path: Path, topics: dict, asked, types: tuple, what: str, arg: str) 
     return chosen
 
 
-def _image_info(msg, msgtype: str, path: Path, topic: str) -> tuple[int, int, str]:
-    """(height, width, kind) of an image message, checked; (0, 0, kind) when compressed."""
-    try:
-        if msgtype == COMPRESSED_TYPE:
-            fmt = str(msg.format).lower()
-            if not any(word in fmt for word in COMPRESSED_FORMATS):
-                raise BagError(f"{path}: {topic}: unknown image format {msg.format!r} "
-                               f"(supported: {', '.join(COMPRESSED_FORMATS)})")
-            return 0, 0, "compressed"
-        enc = str(msg.encoding).lower()
-        if enc not in RAW_ENCODINGS:
-            raise BagError(f"{path}: {topic}: unknown image encoding {msg.encoding!r} "
-                           f"(supported: {', '.join(RAW_ENCODINGS)})")
-        h, w, step, n = int(msg.height), int(msg.width), int(msg.step), len(msg.data)
-    except AttributeError as exc:
-        raise BagError(f"{path}: {topic}: not a {msgtype} message: {why(exc)}") from None
-    if h <= 0 or w <= 0 or step < w * RAW_ENCODINGS[enc] or n < h * step:
-        raise BagError(f"{path}: {topic}: bad {enc} image {w}x{h} with step {step} and {n} bytes")
-    return h, w, enc
-
-
-def _decode(msg, kind: str) -> np.ndarray | None:
-    """(H, W, 3) uint8 BGR of an image message (a view of it when bgr8); None if undecodable."""
-    if kind == "compressed":
-        buf = np.asarray(msg.data, np.uint8)
-        return cv2.imdecode(buf, cv2.IMREAD_COLOR) if buf.size else None
-    h, w, step, ch = int(msg.height), int(msg.width), int(msg.step), RAW_ENCODINGS[kind]
-    a = np.asarray(msg.data[: h * step]).reshape(h, step)[:, : w * ch].reshape(h, w, ch)
-    if kind == "bgr8":
-        return a
-    if kind == "rgb8":
-        return a[..., ::-1]
-    if kind == "mono8":
-        return np.repeat(a, 3, axis=2)
-    return a[..., :3] if kind == "bgra8" else a[..., 2::-1]
-
-
-def _decode_checked(msg, path: Path, topic: str, stamp: int) -> np.ndarray:
-    """(H, W, 3) BGR of a compressed message; BagError when it does not decode."""
-    img = _decode(msg, "compressed")
-    if img is None:
-        raise BagError(f"{path}: {topic}: image at stamp {stamp} ns cannot be decoded "
-                       f"as {msg.format!r}")
-    return img
-
-
 def _stamp(msg) -> int:
     """Header stamp of a message, ns."""
     return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
@@ -209,8 +179,9 @@ def _skew_ns(path: Path, max_skew_s) -> int:
 class _Scan:
     """The streaming part of a read: every message checked and stored as it arrives."""
 
-    def __init__(self, path: Path, topics: dict, names: list, keep: bool):
+    def __init__(self, path: Path, topics: dict, names: list, keep: bool, storage_bytes: int):
         self.path, self.topics, self.names, self.keep = path, topics, names, keep
+        self.storage_bytes = storage_bytes
         self.which = {name: i for i, name in enumerate(names)}
         self.capacity = sum(max(topics[n].msgcount, 0) for n in names)
         self.a_topic, self.a_stamp, self.s_stamp, self.s_angle, self.s_speed = [], [], [], [], []
@@ -234,10 +205,15 @@ class _Scan:
             self.s_speed.append(float(msg.drive.speed))
         except AttributeError as exc:
             raise BagError(f"{self.path}: {topic}: not an {STEERING_TYPE}: {why(exc)}") from None
+        problem = label_problem(self.s_angle[-1], self.s_speed[-1])
+        if problem:
+            k = len(self.s_stamp) - 1
+            raise BagError(f"{self.path}: {topic}: steering command {k} (stamp "
+                           f"{self.s_stamp[-1]} ns): {problem}")
 
     def _image(self, topic: str, msgtype: str, msg) -> None:
         path, first = self.path, self.first
-        h, w, kind = _image_info(msg, msgtype, path, topic)
+        h, w, kind = message_info(msg, msgtype, path, topic)
         i = len(self.a_stamp)
         if i >= self.capacity:
             raise BagError(f"{path}: topic {topic}: more messages than the bag's metadata "
@@ -251,16 +227,32 @@ class _Scan:
             self.encoded[i] = msg
             if first:
                 return
-            img = _decode_checked(msg, path, topic, self.a_stamp[-1])
+            img = decode_compressed(msg, path, topic, self.a_stamp[-1])
             h, w = img.shape[:2]
         if not first:
             first.update(shape=(h, w, 3), topic=topic)
         elif (h, w, 3) != first["shape"]:
             _mixed(path, first, topic, self.a_stamp[-1], (h, w))
         if kind != "compressed":
-            if self.buf is None:
-                self.buf = np.empty((self.capacity if self.keep else 1, h, w, 3), np.uint8)
-            self.buf[i if self.keep else 0] = _decode(msg, kind)
+            if self.buf is None or (self.keep and i >= len(self.buf)):
+                self._grow(i, len(msg.data), (h, w, 3))
+            self.buf[i if self.keep else 0] = decode_message(msg, kind)
+
+    def _grow(self, i: int, msg_bytes: int, shape: tuple) -> None:
+        """Room for raw frame ``i``: at most what the metadata counts and the storage can hold.
+
+        The metadata's counts are not trusted beyond the storage's size (an inflated
+        ``message_count`` would otherwise allocate petabytes); when the storage is compressed
+        and holds more frames than its size suggests, the buffer doubles.
+        """
+        if not self.keep:
+            self.buf = np.empty((1, *shape), np.uint8)
+            return
+        fits = self.storage_bytes // max(msg_bytes, 1) + 1
+        n = min(self.capacity, max(fits, 2 * i, 16))
+        old, self.buf = self.buf, np.empty((n, *shape), np.uint8)
+        if old is not None:
+            self.buf[:i] = old[:i]
 
     def check_counts(self, expected_topics: list) -> None:
         """BagError when a topic read fewer or more messages than the metadata counts."""
@@ -307,9 +299,9 @@ def _scan(path: Path, fmt: str, image_topic, steering_topic, keep: bool,
                         "steering_topic")
         if len(steer) != 1:
             raise BagError(f"{path}: pass one steering topic, not {len(steer)}")
-        scan = _Scan(path, topics, names, keep)
-        bar = tqdm(total=scan.capacity + topics[steer[0]].msgcount, desc=f"read {path.name}",
-                   disable=not progress, leave=False)
+        scan = _Scan(path, topics, names, keep, reader.storage_bytes)
+        bar = progress_bar(progress, total=scan.capacity + topics[steer[0]].msgcount,
+                           desc=f"read {path.name}")
         for topic, msgtype, _t, msg in reader.messages(names + steer):
             scan.add(topic, msgtype, msg)
             bar.update()
@@ -323,11 +315,7 @@ def _scan(path: Path, fmt: str, image_topic, steering_topic, keep: bool,
 
 def _pair(path: Path, scan: _Scan, steer_topic: str, skew_ns: int, max_skew_s):
     """(angles, image topic indices, image stamps, rows, cmd) of a scan; BagError if none pairs."""
-    angle = np.asarray(scan.s_angle, np.float64)
-    if not np.all(np.isfinite(angle)):
-        k = int(np.flatnonzero(~np.isfinite(angle))[0])
-        raise BagError(f"{path}: {steer_topic}: steering command {k} (stamp {scan.s_stamp[k]} "
-                       f"ns) is {angle[k]}, not a finite angle")
+    angle = np.asarray(scan.s_angle, np.float64)  # finite and in range: checked by the scan
     img_topic, img_stamp = np.asarray(scan.a_topic, np.int64), np.asarray(scan.a_stamp, np.int64)
     steer_stamp = np.asarray(scan.s_stamp, np.int64)
     cmd = pair_latest(img_stamp, steer_stamp, skew_ns)
@@ -375,7 +363,7 @@ def _read(path: Path, fmt: str, image_topic, steering_topic, max_skew_s: float,
 
     def decode(target) -> None:
         j, r = target
-        img = _decode_checked(scan.encoded[r], path, names[img_topic[r]], img_stamp[r])
+        img = decode_compressed(scan.encoded[r], path, names[img_topic[r]], img_stamp[r])
         if img.shape != first["shape"]:
             _mixed(path, first, names[img_topic[r]], img_stamp[r], img.shape[:2])
         images[j] = img

@@ -3,13 +3,25 @@
 Topics and types are those of docs/REFERENCE.md (topics); message types and formats are
 :mod:`lib.data.log`'s. A bag is written under a temporary name next to its final path and
 appears at that path only when the writer closes cleanly.
+
+Partials and signals: the temporary folder is ``.<name>.<host>-<pid>.<random>.partial``
+next to the final path. An exception removes it; so does SIGTERM, handled like SIGINT: while at least one
+writer is open in the main thread, a SIGTERM handler installed by the writers removes every
+open writer's partial, then calls the handler that was there before (or, when that was the
+default, raises KeyboardInterrupt, so the command line ends with "interrupted"); the previous
+handler is restored when the last writer closes. A SIGKILL cannot be handled: its partial stays
+until the next writer in the same folder sweeps every partial whose pid is no longer alive
+(:func:`sweep_partials`).
 """
 from __future__ import annotations
 
 import math
 import os
+import re
 import shutil
+import signal
 import tempfile
+import threading
 from collections import Counter
 from pathlib import Path
 
@@ -21,13 +33,92 @@ from lib.data.log import (COMPRESSED_TYPE, FORMATS, IMAGE_TYPE, JPEG_QUALITY, OD
                           RAW_ENCODINGS, STEERING_TYPE, typestore, why)
 from lib.errors import BagError
 
+_PARTIAL = re.compile(r"^\..+\.([A-Za-z0-9]*)-(\d+)\.[A-Za-z0-9_]+\.partial$")
+"""Name of a writer's temporary folder: ``.<name>.<host>-<pid>.<random>.partial``."""
+_ACTIVE: set = set()
+"""Open writers whose partial the SIGTERM handler removes."""
+_SIGNAL = {"previous": None, "installed": False}
+
+
+def _host() -> str:
+    """This machine's name, letters and digits only (a pid means something on its host only)."""
+    return re.sub(r"[^A-Za-z0-9]", "", os.uname().nodename if hasattr(os, "uname") else "")[:32]
+
+
+def _alive(pid: int) -> bool:
+    """True unless no process ``pid`` exists (another user's process counts as alive)."""
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (OverflowError, ValueError):
+        return False  # not a pid at all
+    except OSError:
+        return True
+    return True
+
+
+def sweep_partials(folder) -> list:
+    """Remove the partials of this host's writers that died (SIGKILL, power loss) in ``folder``.
+
+    Returns the folders removed. Partials of live processes and of other hosts are left alone.
+    """
+    removed = []
+    try:
+        entries = list(Path(folder).iterdir())
+    except OSError:
+        return removed
+    for p in entries:
+        m = _PARTIAL.match(p.name)
+        if (m and m.group(1) == _host() and p.is_dir() and not p.is_symlink()
+                and not _alive(int(m.group(2)))):
+            shutil.rmtree(p, ignore_errors=True)
+            removed.append(p)
+    return removed
+
+
+def _on_sigterm(signum, frame) -> None:
+    """Remove every open writer's partial, then do what SIGTERM did before (see the module)."""
+    previous = _SIGNAL["previous"]
+    for w in list(_ACTIVE):
+        w.abort()
+    if callable(previous):
+        previous(signum, frame)
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def _register(writer) -> None:
+    """Add an open writer; the first one installs the SIGTERM handler (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        _ACTIVE.add(writer)  # signal handlers can only be set in the main thread
+        return
+    if not _SIGNAL["installed"]:
+        previous = signal.getsignal(signal.SIGTERM)
+        if previous != signal.SIG_IGN:
+            _SIGNAL.update(previous=previous, installed=True)
+            signal.signal(signal.SIGTERM, _on_sigterm)
+    _ACTIVE.add(writer)
+
+
+def _unregister(writer) -> None:
+    """Drop a closed writer; the last one restores the previous SIGTERM handler."""
+    _ACTIVE.discard(writer)
+    if (not _ACTIVE and _SIGNAL["installed"]
+            and threading.current_thread() is threading.main_thread()):
+        previous = _SIGNAL["previous"]
+        signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
+        _SIGNAL.update(previous=None, installed=False)
+
 
 class DriveLogWriter:
     """Record a drive log (images, steering, odometry) as a ROS1 or ROS2 bag, atomically.
 
-    Topics and types are those of docs/REFERENCE.md (topics). The bag is written inside a temporary folder
-    next to ``path`` and moved to ``path`` when the writer closes cleanly; on an exception it is
-    removed. An existing ``path`` is never overwritten.
+    Topics and types are those of docs/REFERENCE.md (topics). The bag is written inside a
+    temporary folder next to ``path`` and moved to ``path`` when the writer closes cleanly; on
+    an exception or a SIGTERM it is removed (see the module docstring). An existing ``path`` is
+    never overwritten.
     """
 
     def __init__(self, path, fmt: str = "sqlite3", compressed: bool = False,
@@ -51,8 +142,9 @@ class DriveLogWriter:
         self._conns: dict = {}
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
-            self._tmpdir = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".partial",
-                                                 dir=path.parent))
+            sweep_partials(path.parent)
+            self._tmpdir = Path(tempfile.mkdtemp(prefix=f".{path.name}.{_host()}-{os.getpid()}.",
+                                                 suffix=".partial", dir=path.parent))
         except OSError as exc:
             raise BagError(f"{path}: cannot create a bag here: {why(exc)}") from None
         tmp = self._tmpdir / path.name
@@ -72,6 +164,7 @@ class DriveLogWriter:
             shutil.rmtree(self._tmpdir, ignore_errors=True)
             raise BagError(f"{path}: cannot create {fmt} bag: {why(exc)}") from None
         self._tmp = tmp
+        _register(self)
 
     # --- message builders (public so that tests can craft odd messages) ---
     def header(self, stamp_ns: int, frame_id: str):
@@ -204,12 +297,14 @@ class DriveLogWriter:
             raise BagError(f"{self.path}: cannot finish the bag: {why(exc)}") from None
         shutil.rmtree(self._tmpdir, ignore_errors=True)
         self._tmp = None
+        _unregister(self)
         return self.path
 
     def abort(self) -> None:
         """Drop everything written so far (nothing appears under the final path)."""
         if getattr(self, "_tmp", None) is None:
             return
+        _unregister(self)
         try:
             self._writer.abort()
         except Exception:  # noqa: BLE001 - the temporary folder is removed anyway

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from lib import config
 from lib.data.dataset import FrameSet
 from lib.data.log import CAMERAS, DriveLog, camera_of_topic, log_format
@@ -51,6 +53,10 @@ def open_log(path, image_topic=None, steering_topic=None, camera: str = "both",
         raise DataError(f"{path}: no such bag or folder")
     if camera not in CAMERAS:
         raise DataError(f"{path}: camera={camera!r}, choose one of {', '.join(CAMERAS)}")
+    if isinstance(max_frames, bool) or not isinstance(max_frames, (int, np.integer)) \
+            or max_frames < 0:
+        raise DataError(f"{path}: max_frames={max_frames!r}: expected an integer >= 0 "
+                        "(0 = all frames)")
     if log_format(path) == "real":
         return read_real_folder(path, camera=_real_camera(path, image_topic, camera),
                                 max_frames=max_frames, threads=threads, progress=progress)
