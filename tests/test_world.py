@@ -362,3 +362,18 @@ def test_run_spec_limits():
     assert World(spec, lenses=()).n_max == 90_001
     with pytest.raises(ConfigError, match="over the 10000 maximum"):   # 90 001 frames kept
         run_closed_loop(step_controller, spec, keep_frames=1)
+
+
+def test_world_by_hand_as_a_context_manager_closes_or_aborts_the_recorder(tmp_path):
+    spec = RunSpec("oval", max_time_s=0.2)
+    with World(spec, lenses=(), observers=[BagRecorder(tmp_path / "ok")]) as world:
+        obs = world.reset()
+        while not world.done:
+            obs = world.step(0.0)
+    assert (tmp_path / "ok").is_dir()
+    with pytest.raises(KeyboardInterrupt):
+        with World(spec, lenses=(), observers=[BagRecorder(tmp_path / "bad")]) as world:
+            world.reset()
+            world.step(0.0)
+            raise KeyboardInterrupt
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ok"]

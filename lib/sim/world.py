@@ -11,10 +11,10 @@ heading along the driving direction at the set speed, the event is counted and t
 
 A run is a :class:`lib.sim.spec.RunSpec`; :class:`World` steps it by hand::
 
-    world = World(RunSpec(track="oval", speed=1.2), lenses=("left",))
-    obs = world.reset()
-    while not world.done:
-        obs = world.step(controller(obs))
+    with World(RunSpec(track="oval", speed=1.2), lenses=("left",)) as world:
+        obs = world.reset()
+        while not world.done:
+            obs = world.step(controller(obs))
     result = world.result()
 
 and :func:`run_closed_loop` does exactly that for a controller, with observers
@@ -261,6 +261,30 @@ class World:
         self.k += 1
         return self._observe()
 
+    def close(self) -> None:
+        """The run ended normally: close every observer (a recorder finishes its bag)."""
+        for o in self.observers:
+            o.close()
+
+    def abort(self) -> None:
+        """The run failed: abort every observer (a recorder drops its bag); never raises."""
+        for o in self.observers:
+            try:
+                o.abort()
+            except Exception:       # the run's own error matters more
+                pass
+
+    def __enter__(self) -> "World":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        """``with World(...) as world:`` closes the observers, or aborts them on any exception
+        (KeyboardInterrupt included)."""
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
     def result(self, wall_time_s: float = math.nan, keeper: FrameKeeper | None = None) -> RunResult:
         """The run so far as a RunResult (frames from ``keeper``)."""
         trace = self.trace.arrays()
@@ -334,8 +358,8 @@ def run_closed_loop(controller, spec=None, *, observers=(), keep_frames: int = 0
     if callable(getattr(controller, "reset", None)):
         controller.reset()
     bar = tqdm(total=world.n_max, desc="drive", disable=not progress, leave=False)
-    wall0 = time.perf_counter()
-    try:
+    with world, bar:                # observers closed at the end, aborted on any exception
+        wall0 = time.perf_counter()
         obs = world.reset()
         while not world.done:
             c0 = time.perf_counter()
@@ -343,16 +367,5 @@ def run_closed_loop(controller, spec=None, *, observers=(), keep_frames: int = 0
             lat = time.perf_counter() - c0 if spec.measured_latency else None
             obs = world.step(cmd, lat)
             bar.update()
-    except BaseException:
-        for o in world.observers:
-            try:
-                o.abort()
-            except Exception:       # the run's own error matters more
-                pass
-        raise
-    finally:
-        bar.close()
-    wall = time.perf_counter() - wall0
-    for o in world.observers:
-        o.close()
+        wall = time.perf_counter() - wall0
     return world.result(wall, keeper)
