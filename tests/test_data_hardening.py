@@ -118,6 +118,10 @@ def test_fifo_bag_and_fifo_csv_are_refused(tmp_path, capsys):
     os.mkfifo(fifo_bag)
     code, _, err = run(capsys, "info", fifo_bag)
     assert code == 2 and "a FIFO, not a regular file" in one_error_line(err)
+    zero_bag = tmp_path / "zero.bag"
+    zero_bag.symlink_to("/dev/zero")
+    code, _, err = run(capsys, "info", zero_bag)
+    assert code == 2 and "zero.bag: a device, not a regular file" in one_error_line(err)
     folder = tmp_path / "real"
     folder.mkdir()
     os.mkfifo(folder / "labels.csv")

@@ -32,15 +32,23 @@ JPEG_START, JPEG_END = b"\xff\xd8\xff", b"\xff\xd9"
 PNG_START, PNG_END = b"\x89PNG\r\n\x1a\n", b"IEND\xaeB`\x82"
 
 
+def file_kind(mode: int) -> str:
+    """"a FIFO", "a device", "a folder", "a socket" or "a regular file", from an ``st_mode``."""
+    if stat.S_ISREG(mode):
+        return "a regular file"
+    if stat.S_ISFIFO(mode):
+        return "a FIFO"
+    if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+        return "a device"
+    return "a folder" if stat.S_ISDIR(mode) else "a socket"
+
+
 def read_regular_file(path: Path, cap: int, what: str = "file") -> bytes:
     """The bytes of ``path``: a regular file (symlinks followed) of at most ``cap`` bytes."""
     try:
         st = os.stat(path)
         if not stat.S_ISREG(st.st_mode):
-            kind = ("a FIFO" if stat.S_ISFIFO(st.st_mode) else "a device"
-                    if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode) else "a folder"
-                    if stat.S_ISDIR(st.st_mode) else "not a file")
-            raise BagError(f"{path}: {kind}, not a regular {what}; refused")
+            raise BagError(f"{path}: {file_kind(st.st_mode)}, not a regular {what}; refused")
         if st.st_size > cap:
             raise BagError(f"{path}: {st.st_size} bytes, more than the {cap} bytes allowed "
                            f"for a {what}")

@@ -25,7 +25,7 @@ from typing import Iterable
 
 import numpy as np
 
-from lib.data.images import decode_compressed, decode_message, message_info
+from lib.data.images import decode_compressed, decode_message, file_kind, message_info
 from lib.data.log import (IMAGE_TYPES, STEERING_TYPE, DriveLog, camera_of_topic, label_problem,
                           log_format, pair_latest, parallel_map, progress_bar, typestore, why)
 from lib.errors import BagError
@@ -64,8 +64,8 @@ class _Reader:
             except OSError as exc:
                 raise BagError(f"{f}: cannot open {fmt} bag: {why(exc)}") from None
             if not stat.S_ISREG(st.st_mode):
-                raise BagError(f"{f}: {'a FIFO' if stat.S_ISFIFO(st.st_mode) else 'not a file'}"
-                               f", not a regular file of a {fmt} bag; refused")
+                raise BagError(f"{f}: {file_kind(st.st_mode)}, not a regular file of a {fmt} "
+                               "bag; refused")
             self.storage_bytes += st.st_size
         try:
             self.reader = AnyReader([path], default_typestore=typestore(False))

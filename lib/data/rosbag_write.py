@@ -5,13 +5,13 @@ Topics and types are those of docs/REFERENCE.md (topics); message types and form
 appears at that path only when the writer closes cleanly.
 
 Partials and signals: the temporary folder is ``.<name>.<host>-<pid>.<random>.partial``
-next to the final path. An exception removes it; so does SIGTERM, handled like SIGINT: while at least one
-writer is open in the main thread, a SIGTERM handler installed by the writers removes every
-open writer's partial, then calls the handler that was there before (or, when that was the
-default, raises KeyboardInterrupt, so the command line ends with "interrupted"); the previous
-handler is restored when the last writer closes. A SIGKILL cannot be handled: its partial stays
-until the next writer in the same folder sweeps every partial whose pid is no longer alive
-(:func:`sweep_partials`).
+next to the final path. An exception removes it; so does SIGTERM, handled like SIGINT: while
+at least one writer is open in the main thread, a SIGTERM handler installed by the writers
+removes every open writer's partial, then calls the handler that was there before (or, when
+that was the default, raises KeyboardInterrupt, so the command line ends with "interrupted");
+the previous handler is restored when the last writer closes. A SIGKILL cannot be handled:
+its partial stays until the next writer in the same folder sweeps every partial of this host
+whose pid is no longer alive (:func:`sweep_partials`).
 """
 from __future__ import annotations
 

@@ -93,9 +93,11 @@ def log_info(path, image_topic=None, steering_topic=None, max_skew_s: float = 0.
 
 def load_logs(data, camera: str = "both", progress: bool = False, max_frames: int = 0, *,
               image_topic=None, steering_topic=None, max_skew_s: float = 0.1):
-    """``data`` (a path, a DriveLog, a list of them, or a FrameSet) as a list of DriveLogs, or the FrameSet.
+    """``data`` (a path, a DriveLog, a list of them, or a FrameSet): a list of DriveLogs, or the
+    FrameSet.
 
-    Paths are read by :func:`open_log` with the other arguments.
+    Paths are read by :func:`open_log` with the other arguments (``image_topic``,
+    ``steering_topic``, ``max_skew_s``: for bags; ``max_frames``: for real folders).
     """
     if isinstance(data, FrameSet):
         return data
