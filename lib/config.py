@@ -213,6 +213,23 @@ class Profile:
     """Cap on real frames per folder and camera (0 = all)."""
     threads: int = 2
     """torch threads for training."""
+    # --- DAgger and DART (lib.study.dagger) ---
+    dagger_iterations: int = 6
+    """DAgger iterations, iteration 0 (behaviour cloning on pd_train) included."""
+    dagger_rollout_s: float = 20.0
+    """Simulated seconds of each DAgger (and DART) rollout, s."""
+    dagger_speeds: tuple = SPEEDS
+    """Speeds of the rollouts, m/s (x the profile's starts x both directions x the tracks)."""
+    dagger_random_tracks: int = 2
+    """Random tracks (lib.sim.trackgen) driven besides the paper track in the rollouts."""
+    dagger_beta0: float = 1.0
+    """Expert share of the mixture: beta_i = dagger_beta0 * dagger_beta_decay ** i (i >= 1)."""
+    dagger_beta_decay: float = 0.5
+    """Decay of the expert share per iteration."""
+    dagger_eval_laps: int = 10
+    """Laps of each closed-loop evaluation run of a DAgger iteration (0.6 and 1.2 m/s)."""
+    dart_noise_rad: float = 0.05
+    """Std of DART's Gaussian noise on the PD's executed command, rad (~2.9 degrees)."""
 
 
 PROFILES = {
@@ -221,13 +238,16 @@ PROFILES = {
         laps=1, starts=(0.0,), lightings=("constant",), sweep_gains=(0.03, 0.1), sweep_laps=1,
         model_lightings=("constant",),
         cnn_epochs=1, cnn_batch=32, cnn_input=64, seq_epochs=1, seq_batch=64,
-        stacked_input=(33, 100), real_max_frames=60),
+        stacked_input=(33, 100), real_max_frames=60,
+        dagger_iterations=2, dagger_rollout_s=1.0, dagger_speeds=(SPEED_LOW,),
+        dagger_random_tracks=0, dagger_eval_laps=1),
     "default": Profile(
         name="default", pd_train_frames=900, pd_test_frames=600, human_frames=900,
         laps=10, starts=(0.0, 0.5), lightings=("constant", "varied"),
         sweep_gains=(0.03, 0.1, 0.3, 1.0), sweep_laps=2, model_lightings=("constant",),
         cnn_epochs=4, cnn_batch=64, cnn_input=64, seq_epochs=7, seq_batch=64,
-        stacked_input=(33, 100), real_max_frames=0),
+        stacked_input=(33, 100), real_max_frames=0,
+        dagger_iterations=4, dagger_rollout_s=6.0, dagger_random_tracks=1, dagger_eval_laps=2),
     "paper": Profile(name="paper"),
 }
 """The three profiles by name."""
