@@ -166,6 +166,8 @@ class World:
         self.n_max = int(math.floor(spec.time_limit_s / config.DT + 1e-9)) + 1
         """Control steps of a run that lasts until its time limit."""
         self._lat_s, self._act_s = spec.latency_ms / 1000.0, spec.actuation_ms / 1000.0
+        self._lap_goal = spec.laps * self.track.length     # progress that ends the run, m
+        self._half_lane = self.track.lane_width / 2
         self.camera, self.lighting, self._noise = camera, None, None
         if self.lenses or any(o.needs_camera for o in self.observers):
             self._vision()
@@ -232,10 +234,10 @@ class World:
         for o in self.observers:
             o.on_command(stamp, cmd, lat, st, car)
         # --- end of run? ---
-        if st.progress >= spec.laps * self.track.length:
+        if st.progress >= self._lap_goal:
             return self._end("laps")
         bad = None
-        if abs(st.cte) > self.track.lane_width / 2:
+        if abs(st.cte) > self._half_lane:
             self.off_track += 1
             bad = "off_track"
         elif car.collisions > self._collisions_seen:
@@ -252,12 +254,13 @@ class World:
         if k == self.n_max - 1:
             return self._end("max_time")
         # --- physics until t_{k+1} ---
-        pending = self.pending
+        pending, n_sub = self.pending, self.n_sub
         for _ in range(carmod.SUBSTEPS):
-            while pending and pending[0][0] <= self.n_sub:
+            while pending and pending[0][0] <= n_sub:
                 car.command(pending.popleft()[1])
             car.step()
-            self.n_sub += 1
+            n_sub += 1
+        self.n_sub = n_sub
         self.k += 1
         return self._observe()
 
