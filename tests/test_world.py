@@ -246,8 +246,11 @@ def test_world_stepped_by_hand_equals_run_closed_loop():
     assert res.params == ref.params and res.params["max_time_s"] == 1.2
     with pytest.raises(RuntimeError):
         world.step(0.0)                                  # over: reset() first
-    again = world.reset()                                # a world runs again from its start
-    assert again.state.x == pytest.approx(ref.trace["x"][0], abs=0, rel=0)
+    obs = world.reset()                                  # a world runs the same run again
+    while not world.done:
+        obs = world.step(control(obs))
+    for key in ref.trace:
+        np.testing.assert_array_equal(world.result().trace[key], ref.trace[key])
 
 
 def test_run_spec_validation_and_replace():

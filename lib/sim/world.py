@@ -194,8 +194,12 @@ class World:
 
     # --- the run --------------------------------------------------------------------------
     def reset(self) -> Observation:
-        """Place the car at the spec's start; tell the observers; return the first Observation."""
+        """Place the car at the spec's start; tell the observers; return the first Observation.
+        Every reset starts the noise streams anew: the same world runs the same run again."""
         spec, tr = self.spec, self.track
+        if self._noise is not None:
+            self._noise = None
+            self._vision()
         self.car, self.progress, self.s_prev = None, 0.0, 0.0
         self._place(spec.start * tr.length, spec.lateral, spec.heading)
         self.s_prev = tr.project(*self.car.centre())[0]
