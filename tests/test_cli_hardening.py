@@ -1,10 +1,6 @@
-"""Issue 15: nothing half-written, nothing unbounded, every bad input one line.
-
-One test (or parametrized family) per class: resume only into this run's checkpoint (2), one
-run per output (3), no NaN checkpoint or NaN JSON (4), output paths checked before any work (9),
-the whole checkpoint schema checked on load (10), bounded command-line numbers (11), Ctrl-C and
-SIGTERM as one line with cleanup (13), and the checkpoint messages of 16.
-"""
+"""Issue 15, one test family per class: resume into this run's checkpoint only (2), one run per
+output (3), no NaN checkpoint or JSON (4), output paths checked first (9), the checkpoint schema
+(10), bounded CLI numbers (11), Ctrl-C / SIGTERM (13), checkpoint messages (16)."""
 from __future__ import annotations
 
 import json
@@ -40,15 +36,9 @@ META = {"model_name": "tiny", "model_cfg": {},
         "preprocess": {"input_hw": list(HW), "mean": [0.0] * 3, "std": [1.0] * 3, "seq_len": 1}}
 
 
-class Tiny(nn.Module):
-    """(B, 1, 3, H, W) -> (B,): mean colour, linear."""
-
-    def __init__(self):
-        super().__init__()
-        self.head = nn.Linear(3, 1)
-
-    def forward(self, x):
-        return self.head(x.mean(dim=(1, 3, 4))).reshape(-1)
+def Tiny():
+    """(B, 1, 3, H, W) -> (B,): one linear layer."""
+    return nn.Sequential(nn.Flatten(1), nn.Linear(3 * HW[0] * HW[1], 1), nn.Flatten(0))
 
 
 def tiny_run(out, epochs, seed=0, **kw):
@@ -99,14 +89,12 @@ def good(tmp_path_factory):
 
 
 def variant(good, tmp_path, name, **changes):
-    """``good``'s checkpoint with top-level or ``pre_*`` (preprocess) fields changed."""
+    """``good``'s checkpoint with top-level, ``pre_*`` (preprocess) or ``cfg_*`` fields changed."""
     raw = good[1]
-    ck = {**raw, "preprocess": dict(raw["preprocess"]), "state_dict": dict(raw["state_dict"])}
+    ck = {**raw, "preprocess": dict(raw["preprocess"]), "model_cfg": dict(raw["model_cfg"])}
     for key, value in changes.items():
-        if key.startswith("pre_"):
-            ck["preprocess"][key[4:]] = value
-        else:
-            ck[key] = value
+        part = {"pre_": ck["preprocess"], "cfg_": ck["model_cfg"]}.get(key[:4], ck)
+        part[key[4:] if part is not ck else key] = value
     path = tmp_path / f"{name}.pt"
     torch.save(ck, path)
     return path
@@ -130,19 +118,20 @@ def test_resume_only_into_this_runs_checkpoint(tmp_path, capsys):
     assert tiny_run(a, 3).resumed_from == 2  # its own checkpoint: resumes
 
 
-def test_files_without_run_ids_resume_by_their_history(tmp_path, capsys):
+def _strip_run_ids(*paths):
+    """Rewrite files as versions before run ids wrote them."""
+    for path in paths:
+        torch.save({k: v for k, v in torch.load(path, weights_only=True).items() if k != "run_id"},
+                   path)
+
+
+def test_files_without_run_ids_resume_by_their_history(tmp_path):
     a, b = tmp_path / "a" / "m.pt", tmp_path / "b" / "m.pt"
     tiny_run(a, 1)
     tiny_run(b, 1, seed=7)
-    for path in (a, last_state_path(a), b):  # as written before run ids existed
-        raw = torch.load(path, weights_only=True)
-        raw.pop("run_id")
-        torch.save(raw, path)
+    _strip_run_ids(a, last_state_path(a), b)
     assert tiny_run(a, 2).resumed_from == 1  # its history is a prefix of the state's
-    for path in (a, last_state_path(a)):
-        raw = torch.load(path, weights_only=True)
-        raw.pop("run_id")
-        torch.save(raw, path)
+    _strip_run_ids(a, last_state_path(a))
     shutil.copy(b, a)
     with pytest.raises(CheckpointError, match="not written by the run"):
         tiny_run(a, 3)
@@ -198,9 +187,7 @@ def _first_float(raw):
     ("nan_saturation", "label_saturation"), ("nan_mean", "preprocess.mean"),
 ])
 def test_non_finite_checkpoints_refused_by_evaluate_json(good, bag, tmp_path, capsys, case, field):
-    raw = good[1]
-    key = _first_float(raw)
-    sd = dict(raw["state_dict"])
+    sd, key = dict(good[1]["state_dict"]), _first_float(good[1])
     changes = {
         "nan_weights": {"state_dict": {**sd, key: torch.full_like(sd[key], math.nan)}},
         "inf_weights": {"state_dict": {**sd, key: torch.full_like(sd[key], math.inf)}},
@@ -214,9 +201,8 @@ def test_non_finite_checkpoints_refused_by_evaluate_json(good, bag, tmp_path, ca
 
 
 def test_finite_weights_with_non_finite_predictions_refused(good, bag, tmp_path, capsys):
-    raw = good[1]
-    sd = dict(raw["state_dict"])
-    key = _first_float(raw)  # the first convolution: its outputs overflow to inf, then NaN
+    sd, key = dict(good[1]["state_dict"]), _first_float(good[1])  # the first convolution:
+    # its outputs overflow to inf, the next layers' to NaN
     path = variant(good, tmp_path, "overflow", state_dict={**sd, key: torch.full_like(sd[key], 1e38)})
     assert main(["evaluate", "--model", str(path), "--data", str(bag), "--json"]) == 2
     out = capsys.readouterr()
@@ -228,9 +214,8 @@ def test_json_output_never_holds_nan(good, bag, capsys, monkeypatch):
     monkeypatch.setattr(cli_evaluate, "evaluate_checkpoint",
                         lambda *a, **k: {"mse": math.nan, "n": 3, "model_name": "x"})
     assert main(["evaluate", "--model", str(good[0]), "--data", str(bag), "--json"]) == 2
-    assert "NaN" not in capsys.readouterr().out
-    assert main(["evaluate", "--model", str(good[0]), "--data", str(bag), "--json"]) == 2
-    one_line(capsys, good[0], "NaN or infinite")
+    out = capsys.readouterr()
+    assert out.out == "" and "NaN or infinite" in out.err and len(out.err.splitlines()) == 1
     monkeypatch.undo()
     assert main(["evaluate", "--model", str(good[0]), "--data", str(bag), "--json"]) == 0
     m = json.loads(capsys.readouterr().out)  # strict JSON
@@ -282,7 +267,7 @@ BAD_FIELDS = {
     "seq_len_huge": ({"pre_seq_len": 10**6}, "preprocess.seq_len"),
     "mean_short": ({"pre_mean": [1.0, 2.0]}, "preprocess.mean"),
     "hw_mismatch": ({"pre_input_hw": [33, 100]}, "preprocess.input_hw"),
-    "cfg_hw_huge": ({"model_cfg": {"input_hw": [100000, 100000]}}, "model_cfg.input_hw"),
+    "cfg_hw_huge": ({"cfg_input_hw": [100000, 100000]}, "model_cfg.input_hw"),
     "cfg_text": ({"model_cfg": "big"}, "model_cfg"),
     "state_dict_list": ({"state_dict": [1, 2]}, "state_dict"),
     "history_text": ({"history": "x"}, "history"),
@@ -294,8 +279,6 @@ BAD_FIELDS = {
 @pytest.mark.parametrize("command", ["evaluate", "drive"])
 def test_bad_checkpoint_fields_are_one_line(good, bag, tmp_path, capsys, case, command):
     changes, field = BAD_FIELDS[case]
-    if case == "cfg_hw_huge":
-        changes = {"model_cfg": {**good[1]["model_cfg"], "input_hw": [100000, 100000]}}
     path = variant(good, tmp_path, case, **changes)
     argv = (["evaluate", "--model", str(path), "--data", str(bag)] if command == "evaluate" else
             ["drive", "--controller", f"model:{path}", "--track", "oval", "--max-time", "1"])
@@ -353,7 +336,7 @@ def test_train_seed_is_checked_in_the_library(tmp_path, seed):
 
 # --- 13: Ctrl-C and SIGTERM -------------------------------------------------------------------
 
-@pytest.mark.parametrize("delay", [0.3, 1.0])
+@pytest.mark.parametrize("delay", [0.5, 0.9])  # Python is up; lib.cli imports for ~1.4 s
 def test_ctrl_c_while_importing_is_one_line(delay):
     p = subprocess.Popen([sys.executable, "-m", "lib", "evaluate", "--model", "x.pt", "--data", "y"],
                          cwd=config.ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -451,18 +434,15 @@ def test_code_bearing_pickle_is_refused_as_unsafe(good, tmp_path, capsys, bag, k
 
 def test_cli_bars_only_on_a_terminal(good, bag, monkeypatch, capsys):
     seen = []
-    monkeypatch.setattr(cli_evaluate, "evaluate_checkpoint", lambda *a, progress, **k: seen.append(
-        progress) or {"mse": 0.0, "rmse_deg": 0.0, "within_5deg": 100.0, "n": 1, "model_name": "x",
-                      "data": "d"})
+    result = {"mse": 0.0, "rmse_deg": 0.0, "within_5deg": 100.0, "n": 1, "model_name": "x", "data": "d"}
+    monkeypatch.setattr(cli_evaluate, "evaluate_checkpoint",
+                        lambda *a, progress, **k: seen.append(progress) or result)
     monkeypatch.setattr(cli_train, "fit", lambda *a, progress, **k: seen.append(progress) or 1 / 0)
-    argv = ["evaluate", "--model", str(good[0]), "--data", str(bag)]
-    assert main(argv) == 0  # capsys: stderr is not a terminal
-    with pytest.raises(ZeroDivisionError):
-        main(["train", "--model", "cnn", "--data", str(bag), "--out", "x.pt"])
-    monkeypatch.setattr(cli_evaluate, "interactive", lambda: True)
-    monkeypatch.setattr(cli_train, "interactive", lambda: True)
-    assert main(argv) == 0
-    with pytest.raises(ZeroDivisionError):
-        main(["train", "--model", "cnn", "--data", str(bag), "--out", "x.pt"])
-    assert seen == [False, False, True, True]
-    assert capsys.readouterr().err == ""
+    for terminal in (False, True):
+        if terminal:  # capsys' stderr is not a terminal: patch one in
+            monkeypatch.setattr(cli_evaluate, "interactive", lambda: True)
+            monkeypatch.setattr(cli_train, "interactive", lambda: True)
+        assert main(["evaluate", "--model", str(good[0]), "--data", str(bag)]) == 0
+        with pytest.raises(ZeroDivisionError):
+            main(["train", "--model", "cnn", "--data", str(bag), "--out", "x.pt"])
+    assert seen == [False, False, True, True] and capsys.readouterr().err == ""
