@@ -1,12 +1,25 @@
-"""A human-like driver: pure pursuit on the true centreline, smooth noise, drift-and-recover.
+"""A person-like driver: pure pursuit on the true centreline, seen with a reaction time, steered
+intermittently (dead-band, minimum hold, joystick held in between) at a limited rate, with drifts.
 
 It stands in for the authors' joystick laps ("personal driving data"): it steers from the car's
 privileged pose (obs.state), not from frames, so ``cameras = ()`` and the world renders nothing
 for it unless it records. Randomness comes from ``config.make_rng(seed, "human-driver")``.
+
+The model (docs/DECISIONS.md "Timing and experts like the real car"): at each frame the driver's
+wanted steering is ``gain`` x the pure-pursuit angle to a look-ahead point on the line (shifted
+by a drift episode's offset; pure pursuit carries the curvature feed-forward, the angle a bend
+needs) plus smooth OU perception noise. It acts on what it wanted ``reaction_time`` ago (a delay
+line); it starts a new correction only when that differs from the joystick's current target by
+more than ``deadband`` rad and the last correction is at least ``min_hold`` s old; the stick then
+moves to the new target at most ``rate_limit`` rad/s and is held there. The defaults are the
+values fitted to the real person run by :func:`lib.study.experts.fit_person_driver`
+(``lib/control/person_driver.json``).
 """
 from __future__ import annotations
 
+import json
 import math
+from collections import deque
 from pathlib import Path
 
 from lib import config
@@ -14,19 +27,40 @@ from lib.control.pursuit import pursuit_angle
 from lib.errors import ConfigError
 from lib.sim.track import load_track
 
+PERSON_DRIVER_JSON = Path(__file__).with_name("person_driver.json")
+"""The fitted person-driver parameters (written by lib.study.experts.fit_person_driver)."""
+PERSON_DEFAULTS = {"reaction_time": 0.14, "rate_limit": 2.5, "deadband": 0.072, "min_hold": 0.20,
+                   "gain": 1.0}
+"""The model's parameters before a fit: reaction time s, rate limit rad/s, dead-band rad, minimum
+hold s and gain (docs/DECISIONS.md; from the open-loop fit on the real person run)."""
+
+
+def person_defaults() -> dict:
+    """The person driver's parameters: the fitted file's ``params`` over :data:`PERSON_DEFAULTS`."""
+    out = dict(PERSON_DEFAULTS)
+    if PERSON_DRIVER_JSON.is_file():
+        params = json.loads(PERSON_DRIVER_JSON.read_text()).get("params", {})
+        out.update({k: float(v) for k, v in params.items() if k in PERSON_DEFAULTS})
+    return out
+
 
 class HumanDriver:
-    """Pure pursuit (rear axle, lookahead growing with speed) + OU steering noise + drifts."""
+    """Pure pursuit seen late and steered intermittently at a limited rate, + drifts (see module)."""
 
     cameras: tuple = ()
 
     def __init__(self, track, seed: int = 0, lookahead: float = 0.5, lookahead_time: float = 0.25,
                  noise: float = math.radians(2.0), noise_tau: float = 0.5, drift: float = 10.0,
-                 drift_offset: tuple = (0.10, 0.25), speed: float = config.SPEED_LOW):
+                 drift_offset: tuple = (0.10, 0.25), speed: float = config.SPEED_LOW,
+                 reaction_time: float | None = None, rate_limit: float | None = None,
+                 deadband: float | None = None, min_hold: float | None = None,
+                 gain: float | None = None):
         """track: a Track or a track name/path; lookahead (m) + lookahead_time (s) * v gives the
-        lookahead distance; noise: OU steering noise std (rad) with correlation time noise_tau (s);
-        drift: mean time between drift episodes (s, 0 = none), each taking the car
-        drift_offset[0]..[1] m off the line and back; speed: nominal m/s when obs.state has no v."""
+        lookahead distance; noise: OU perception noise std (rad) with correlation time noise_tau
+        (s); drift: mean time between drift episodes (s, 0 = none), each taking the car
+        drift_offset[0]..[1] m off the line and back; speed: nominal m/s when obs.state has no v;
+        reaction_time s, rate_limit rad/s, deadband rad (0 = steer continuously), min_hold s and
+        gain: the intermittent steering (None: :func:`person_defaults`)."""
         if track is None:
             raise ConfigError("HumanDriver: a track (Track, name or path) is required")
         if isinstance(track, (str, Path)):
@@ -35,6 +69,16 @@ class HumanDriver:
         if not (0 <= lo <= hi) or lookahead <= 0 or noise < 0 or noise_tau <= 0 or drift < 0:
             raise ConfigError("HumanDriver: lookahead and noise_tau must be > 0, noise and drift "
                               ">= 0, and 0 <= drift_offset[0] <= drift_offset[1]")
+        given = dict(reaction_time=reaction_time, rate_limit=rate_limit, deadband=deadband,
+                     min_hold=min_hold, gain=gain)
+        p = {k: (v if given[k] is None else float(given[k])) for k, v in person_defaults().items()}
+        if not (0 <= p["reaction_time"] <= 1 and p["rate_limit"] > 0 and p["deadband"] >= 0
+                and 0 <= p["min_hold"] <= 5 and 0 < p["gain"] <= 3):
+            raise ConfigError("HumanDriver: reaction_time in [0, 1] s, rate_limit > 0, deadband "
+                              ">= 0, min_hold in [0, 5] s and gain in (0, 3] expected")
+        self.reaction_time, self.rate_limit, self.deadband = (p["reaction_time"], p["rate_limit"],
+                                                              p["deadband"])
+        self.min_hold, self.gain = p["min_hold"], p["gain"]
         self.track, self.seed = track, seed
         self.lookahead, self.lookahead_time, self.speed = lookahead, lookahead_time, speed
         self.noise, self.noise_tau = noise, noise_tau
@@ -42,14 +86,19 @@ class HumanDriver:
         self.reset()
 
     def reset(self) -> None:
-        """Restart the random stream and forget the direction, noise state and drift episode."""
+        """Restart the random stream and forget the direction, noise, drift, stick and delay line."""
         self.rng = config.make_rng(self.seed, "human-driver")
         self.sign = None            # +1: driving towards increasing s, -1: decreasing
         self.t_prev = self.s_prev = None
-        self.ou = 0.0               # current steering noise, rad
+        self.ou = 0.0               # current perception noise, rad
         self.next_drift = None      # time of the next drift episode, s
         self.episode = None         # (t_start, amplitude m, t_up, t_hold, t_down)
         self.offset_target = 0.0    # lateral offset aimed at, m (> 0: left of the track tangent)
+        self.seen = deque()         # (t, wanted steering) not yet older than the reaction time
+        self.perceived = None       # the wanted steering of reaction_time ago, rad
+        self.target = 0.0           # the stick's current goal, rad
+        self.stick = 0.0            # the stick's position (the command), rad
+        self.t_correction = -math.inf   # start of the last correction, s
 
     def _drift_offset(self, t: float) -> float:
         """The target lateral offset at time t (m): raised-cosine out, hold, raised-cosine back."""
@@ -94,10 +143,22 @@ class HumanDriver:
         self.offset_target = self._drift_offset(t)
         tx = px - math.sin(h) * self.offset_target
         ty = py + math.cos(h) * self.offset_target
-        delta = pursuit_angle(x, y, yaw, tx, ty)
         a = math.exp(-dt / self.noise_tau)
         self.ou = a * self.ou + self.noise * math.sqrt(1 - a * a) * self.rng.standard_normal()
-        return float(min(max(delta + self.ou, -config.STEER_LIMIT), config.STEER_LIMIT))
+        return self._steer(t, dt, self.gain * pursuit_angle(x, y, yaw, tx, ty) + self.ou)
+
+    def _steer(self, t: float, dt: float, wanted: float) -> float:
+        """The stick after this frame: reaction delay line, dead-band and hold, rate limit."""
+        self.seen.append((t, wanted))
+        while self.seen and self.seen[0][0] <= t - self.reaction_time + 1e-9:
+            self.perceived = self.seen.popleft()[1]
+        if self.perceived is not None and t - self.t_correction >= self.min_hold - 1e-9 \
+                and abs(self.perceived - self.target) > self.deadband:
+            lim = config.STEER_LIMIT
+            self.target, self.t_correction = min(max(self.perceived, -lim), lim), t
+        step = self.rate_limit * dt
+        self.stick += min(max(self.target - self.stick, -step), step)
+        return float(min(max(self.stick, -config.STEER_LIMIT), config.STEER_LIMIT))
 
     def __repr__(self) -> str:
         return f"HumanDriver(track={getattr(self.track, 'name', '?')!r}, seed={self.seed})"

@@ -35,17 +35,26 @@ def cte_stats(cte: np.ndarray) -> dict:
             "max_abs_cte_m": float(a.max())}
 
 
-def steering_smoothness(steer_cmd: np.ndarray, dt: float = config.DT) -> dict:
+def steering_smoothness(steer_cmd: np.ndarray, dt: float = config.DT, t=None) -> dict:
     """mean |delta w| (rad per control step) and jerk, RMS of the second difference / dt^2 (rad/s^2).
 
     ``steer_cmd`` (K,) rad is the command issued at each control step, clipped to +-STEER_LIMIT
-    (what the servo can be asked to do).
+    (what the servo can be asked to do). With the steps' times ``t`` (K,) s that are not evenly
+    ``dt`` apart (drawn frame timing), the jerk is the RMS of the second divided difference
+    2 ((w2 - w1) / dt2 - (w1 - w0) / dt1) / (dt1 + dt2) over the real intervals.
     """
     w = np.clip(np.asarray(steer_cmd, float), -config.STEER_LIMIT, config.STEER_LIMIT)
     d1 = np.diff(w)
     d2 = np.diff(w, 2)
-    return {"mean_abs_dsteer": float(np.abs(d1).mean()) if d1.size else 0.0,
-            "steer_jerk": float(np.sqrt((d2 * d2).mean()) / dt ** 2) if d2.size else 0.0}
+    out = {"mean_abs_dsteer": float(np.abs(d1).mean()) if d1.size else 0.0,
+           "steer_jerk": float(np.sqrt((d2 * d2).mean()) / dt ** 2) if d2.size else 0.0}
+    if t is not None and d2.size:
+        h = np.diff(np.asarray(t, float))
+        if not np.allclose(h, dt, rtol=0, atol=1e-9):
+            h = np.maximum(h, 1e-9)
+            dd = 2 * (d1[1:] / h[1:] - d1[:-1] / h[:-1]) / (h[1:] + h[:-1])
+            out["steer_jerk"] = float(np.sqrt((dd * dd).mean()))
+    return out
 
 
 def autonomy_pct(interventions: int, elapsed_s: float) -> float:
@@ -68,7 +77,7 @@ def summarize(trace: dict, length: float, off_track: int, collisions: int = 0,
     out.update(cte_stats(trace["cte"]))
     out["off_track"] = int(off_track)
     out["collisions"] = int(collisions)
-    out.update(steering_smoothness(trace["steer_cmd"]))
+    out.update(steering_smoothness(trace["steer_cmd"], t=t))
     sim_time = float(t[-1]) if len(t) else 0.0
     out["autonomy_pct"] = autonomy_pct(int(off_track) + int(collisions), sim_time)
     out["progress_laps"] = float(p[-1] / length) if len(p) else 0.0

@@ -9,9 +9,14 @@ tens of MB), at most :data:`MAX_OBSTACLES` obstacles.
 """
 from __future__ import annotations
 
+import json
 import math
 import numbers
 from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
 
 from lib import config
 from lib.errors import ConfigError
@@ -32,6 +37,37 @@ MAX_RUN_S = 3600.0
 """Longest run, s of simulated time: the time limit (max_time_s or its default) may not exceed it."""
 MAX_OBSTACLES = 1000
 """Most obstacles of one run."""
+FRAME_TIMINGS = ("uniform", "pd", "person")
+"""Frame timing of a run: "uniform" = exact 40 ms control steps; "pd" / "person" = each next
+capture interval drawn from the real PD / person run's left-lens intervals (calibration
+``timing.<kind>.interval_samples_s``), the right lens stamped a drawn stereo offset later."""
+LATENCY_DISTS = ("fixed", "pd")
+"""Latency of a run: "fixed" = ``latency_ms`` on every frame; "pd" = per frame, drawn from the
+calibration's ``pd_latency.samples_s`` (the real PD's capture-to-command lag)."""
+CALIBRATION_PATHS = (Path(__file__).with_name("calibration.json"),
+                     Path("/tmp/issue12/calibration.json"))
+"""Where the timing calibration is read: the committed lib/sim/calibration.json (the file
+lib.sim.calib loads; its ``timing`` and ``pd_latency`` sections) first; the second is the
+measurement's working copy, used only until the committed file exists."""
+
+
+@lru_cache(maxsize=None)
+def _calibration() -> dict:
+    for path in CALIBRATION_PATHS:
+        if path.is_file():
+            return json.loads(path.read_text())
+    raise ConfigError("no timing calibration: expected lib/sim/calibration.json "
+                      "(its timing and pd_latency sections)")
+
+
+def timing_samples(kind: str) -> dict:
+    """Empirical samples of the real runs (s): {"intervals", "stereo_offsets"} of ``kind``
+    ("pd" | "person"), and "latency" (the PD's capture-to-command lag)."""
+    cal = _calibration()
+    t = cal["timing"][kind]
+    return {"intervals": np.asarray(t["interval_samples_s"], float),
+            "stereo_offsets": np.asarray(t["stereo_offset_samples_s"], float),
+            "latency": np.asarray(cal["pd_latency"]["samples_s"], float)}
 
 
 def _check(cond: bool, msg: str) -> None:
@@ -84,7 +120,13 @@ class RunSpec:
     seed: int = 0
     """Seed of the lighting and of the sensor-noise streams."""
     latency_ms: float = 0.0
-    """Delay from a frame's capture to the command's publication, ms, in [0, MAX_DELAY_MS]."""
+    """Delay from a frame's capture to the command's publication, ms, in [0, MAX_DELAY_MS]
+    (with ``latency_dist="pd"`` the drawn latencies replace it)."""
+    latency_dist: str = "fixed"
+    """"fixed" | "pd": ``latency_ms`` on every frame, or per frame a draw from the real PD's
+    latency samples (calibration ``pd_latency``; :data:`LATENCY_DISTS`)."""
+    frame_timing: str = "uniform"
+    """"uniform" | "pd" | "person": how the capture intervals are drawn (:data:`FRAME_TIMINGS`)."""
     actuation_ms: float = 0.0
     """Further delay until the servo's set point changes, ms, in [0, MAX_DELAY_MS]."""
     max_time_s: float | None = None
@@ -120,6 +162,10 @@ class RunSpec:
                f"(|lateral| < {track.lane_width / 2:g} m)")
         _check(_is_number(self.heading) and abs(self.heading) <= math.pi,
                f"heading {_show(self.heading)}: must be an angle in [-pi, pi] rad")
+        _check(self.frame_timing in FRAME_TIMINGS,
+               f"frame_timing {_show(self.frame_timing)}: expected one of {', '.join(FRAME_TIMINGS)}")
+        _check(self.latency_dist in LATENCY_DISTS,
+               f"latency_dist {_show(self.latency_dist)}: expected one of {', '.join(LATENCY_DISTS)}")
         _check(self.direction in DIRECTIONS,
                f"direction {_show(self.direction)}: expected 'ccw' or 'cw'")
         _check(isinstance(self.seed, numbers.Integral) and not isinstance(self.seed, bool),
@@ -161,4 +207,6 @@ class RunSpec:
                     direction=self.direction, lateral=self.lateral, heading=self.heading,
                     lighting=self.lighting, seed=self.seed, latency_ms=self.latency_ms,
                     actuation_ms=self.actuation_ms, resets=self.resets,
-                    max_time_s=self.time_limit_s, measured_latency=self.measured_latency)
+                    max_time_s=self.time_limit_s, measured_latency=self.measured_latency,
+                    **({"frame_timing": self.frame_timing} if self.frame_timing != "uniform" else {}),
+                    **({"latency_dist": self.latency_dist} if self.latency_dist != "fixed" else {}))

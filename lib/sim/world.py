@@ -4,6 +4,16 @@ Timing of control step k (t_k = k * DT): the car's state at t_k is observed and 
 lenses are rendered from it; the controller's command is published at t_k + latency and takes
 effect (the servo's set point changes) at t_k + latency + actuation, rounded to the physics step
 (1/200 s) - a delay line in physics steps. Before the first command arrives the servo holds 0.
+Publications keep their order: a command is never published before the previous one (a PD
+processes its frames one after the other).
+
+Frame timing (RunSpec.frame_timing): "uniform" is the exact 40 ms step above. "pd" / "person"
+draw each next capture interval from the real run's left-lens intervals (make_rng(seed,
+"frame-timing")), rounded to whole 5 ms physics substeps (at least one): t_k is then the physics
+time n_sub / 200 s, the stamps follow it, and the right lens is stamped a drawn real stereo
+offset after the left one (make_rng(seed, "stereo-offset"); rendered from the same pose - the
+offsets are a few ms). With latency_dist "pd" each frame's latency is drawn from the real PD's
+latency samples (make_rng(seed, "pd-latency")).
 The run ends when ``laps`` laps are done, at the first off-track event or collision (unless
 ``resets``), or at ``max_time_s``. Off-track: the car's centre beyond the lane border,
 |cte| > lane_width / 2. With ``resets`` the car is put back on the red line at the nearest point,
@@ -38,12 +48,14 @@ from lib.sim.car import Car
 from lib.sim.lighting import Lighting
 from lib.sim.metrics import summarize
 from lib.sim.observers import KEEP_FRAME_HW, FrameKeeper  # noqa: F401 - KEEP_FRAME_HW re-exported
-from lib.sim.spec import RunSpec
+from lib.sim.spec import RunSpec, timing_samples
 
 EPOCH_NS = 1_700_000_000 * 1_000_000_000
 """Bag time of the run's t = 0, ns (a fixed epoch, so recordings are reproducible)."""
 DT_NS = int(round(config.DT * 1e9))
 """Control period, ns."""
+SUB_NS = int(round(1e9 / carmod.PHYSICS_HZ))
+"""Physics substep, ns (the grid of the drawn frame intervals)."""
 LENSES = ("left", "right")
 """The ZED's lenses."""
 
@@ -152,7 +164,9 @@ class World:
     ``observers`` ask for); ``camera``: a prebuilt StereoCamera of the track (default: the cached
     :func:`camera_for`). After ``reset()``: ``state`` (CarState), ``car``, ``k`` (the control
     step), ``trace`` (:class:`Trace`), ``events``; ``done`` and ``ended`` ("laps" | "off_track" |
-    "collision" | "max_time") once the run is over.
+    "collision" | "max_time") once the run is over; ``t`` and ``stamp_ns`` (capture time of the
+    current frames, s and bag ns) and ``lens_stamps`` {lens: bag ns} (the right lens offset by a
+    drawn stereo offset under drawn frame timing).
     """
 
     def __init__(self, spec: RunSpec, lenses=LENSES, observers=(), camera=None):
@@ -163,8 +177,16 @@ class World:
             wanted |= set(_check_lenses(tuple(o.lenses), f"{type(o).__name__}.lenses"))
         self.lenses = tuple(lens for lens in LENSES if lens in wanted)
         self.sign = spec.sign
-        self.n_max = int(math.floor(spec.time_limit_s / config.DT + 1e-9)) + 1
-        """Control steps of a run that lasts until its time limit."""
+        self.uniform = spec.frame_timing == "uniform"
+        self._timing = None if self.uniform else timing_samples(spec.frame_timing)
+        self._lat_draw = timing_samples("pd")["latency"] if spec.latency_dist == "pd" else None
+        self._limit_sub = int(math.floor(spec.time_limit_s * carmod.PHYSICS_HZ + 1e-6))
+        if self.uniform:
+            self.n_max = int(math.floor(spec.time_limit_s / config.DT + 1e-9)) + 1
+        else:
+            shortest = max(1, int(round(self._timing["intervals"].min() * carmod.PHYSICS_HZ)))
+            self.n_max = self._limit_sub // shortest + 1
+        """Control steps of a run that lasts until its time limit (drawn timing: at most)."""
         self._lat_s, self._act_s = spec.latency_ms / 1000.0, spec.actuation_ms / 1000.0
         self._lap_goal = spec.laps * self.track.length     # progress that ends the run, m
         self._half_lane = self.track.lane_width / 2
@@ -205,10 +227,12 @@ class World:
         self.s_prev = tr.project(*self.car.centre())[0]
         for x, y, r in spec.obstacles:
             self.car.add_obstacle(x, y, r)
-        self.k, self.n_sub, self.pending = 0, 0, deque()
+        self.k, self.n_sub, self.pending, self._pub_ns = 0, 0, deque(), None
+        self._rngs = {key: config.make_rng(spec.seed, key)
+                      for key in ("frame-timing", "stereo-offset", "pd-latency")}
         self.trace, self.events = Trace(), []
         self.off_track = self.collisions = self._collisions_seen = 0
-        self.done, self.ended = False, ""
+        self.done, self.ended, self._stop = False, "", False
         for o in self.observers:
             o.start(self)
         return self._observe()
@@ -221,11 +245,16 @@ class World:
         if self.done or self.state is None:
             raise RuntimeError("the run is over or not started: call reset() first")
         st, k, car, spec = self.state, self.k, self.car, self.spec
-        t = k * config.DT
+        t, stamp = self.t, self.stamp_ns
         cmd = float(command)
-        lat = self._lat_s if latency_s is None else latency_s
         if not math.isfinite(cmd):
             raise ConfigError(f"controller returned a non-finite steering angle {cmd} at t={t:.2f} s")
+        lat = self._latency() if latency_s is None else latency_s
+        pub_ns = stamp + int(round(lat * 1e9))
+        if self._pub_ns is not None and pub_ns < self._pub_ns:
+            pub_ns = self._pub_ns               # published in order: waits for the previous one
+            lat = (pub_ns - stamp) / 1e9
+        self._pub_ns = pub_ns
         due = self.n_sub + int(round((lat + self._act_s) * carmod.PHYSICS_HZ))
         if self.pending and due < self.pending[-1][0]:
             due = self.pending[-1][0]           # commands never overtake each other
@@ -234,7 +263,6 @@ class World:
         self.trace.append(TraceRow(t, st.x, st.y, st.yaw, cx, cy, st.s, st.cte, st.heading_error,
                                    st.progress, cmd, st.steer, st.v, st.yaw_rate, car.slip_front,
                                    car.slip_rear, lat))
-        stamp = EPOCH_NS + k * DT_NS
         for o in self.observers:
             o.on_command(stamp, cmd, lat, st, car)
         # --- end of run? ---
@@ -255,11 +283,13 @@ class World:
             self._place(st.s + (0.0 if bad == "off_track" else self.sign * carmod.LENGTH))
             self.s_prev = self.track.project(*car.centre())[0]
             self._collisions_seen = car.collisions
-        if k == self.n_max - 1:
+        n_steps = carmod.SUBSTEPS if self.uniform else self._interval_substeps()
+        if self._stop or ((k == self.n_max - 1) if self.uniform
+                          else (self.n_sub + n_steps > self._limit_sub)):
             return self._end("max_time")
         # --- physics until t_{k+1} ---
         pending, n_sub = self.pending, self.n_sub
-        for _ in range(carmod.SUBSTEPS):
+        for _ in range(n_steps):
             while pending and pending[0][0] <= n_sub:
                 car.command(pending.popleft()[1])
             car.step()
@@ -267,6 +297,11 @@ class World:
         self.n_sub = n_sub
         self.k += 1
         return self._observe()
+
+    def stop(self) -> None:
+        """End the run at the next ``step``: it issues its command, then ends as at the time
+        limit ("max_time"), rendering no further frame (a recording of an exact frame count)."""
+        self._stop = True
 
     def close(self) -> None:
         """The run ended normally: close every observer (a recorder finishes its bag)."""
@@ -301,6 +336,17 @@ class World:
                          self.ended, list(self.events))
 
     # --- parts ----------------------------------------------------------------------------
+    def _latency(self) -> float:
+        """This frame's capture-to-publication latency, s (fixed, or a draw of the real PD's)."""
+        if self._lat_draw is None:
+            return self._lat_s
+        return float(self._rngs["pd-latency"].choice(self._lat_draw))
+
+    def _interval_substeps(self) -> int:
+        """The next capture interval drawn from the real run's, in whole physics substeps."""
+        dt = float(self._rngs["frame-timing"].choice(self._timing["intervals"]))
+        return max(1, int(round(dt * carmod.PHYSICS_HZ)))
+
     def _end(self, kind: str) -> Observation:
         self.done, self.ended = True, kind
         return self.obs
@@ -332,10 +378,17 @@ class World:
         st = self.state = CarState(x, y, yaw, u, s, sign * offset, wrap_angle(yaw - h), sign,
                                    car.steer, r, self.progress)
         images = {lens: self.render(lens) for lens in self.lenses}
-        stamp = EPOCH_NS + self.k * DT_NS
+        if self.uniform:
+            self.t, stamp = self.k * config.DT, EPOCH_NS + self.k * DT_NS
+            self.lens_stamps = {"left": stamp, "right": stamp}
+        else:
+            self.t, stamp = self.n_sub / carmod.PHYSICS_HZ, EPOCH_NS + self.n_sub * SUB_NS
+            off = float(self._rngs["stereo-offset"].choice(self._timing["stereo_offsets"]))
+            self.lens_stamps = {"left": stamp, "right": stamp + int(round(off * 1e9))}
+        self.stamp_ns = stamp
         for o in self.observers:
             o.on_frame(self.k, stamp, images, st)
-        self.obs = Observation(self.k * config.DT, images.get("left"), images.get("right"), st)
+        self.obs = Observation(self.t, images.get("left"), images.get("right"), st)
         return self.obs
 
 

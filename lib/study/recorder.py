@@ -1,8 +1,13 @@
 """Recording a simulated run as a bag: :class:`BagRecorder`, an observer of lib.sim.world.
 
-What it writes, per control step k (stamp t_k = EPOCH_NS + k * DT_NS): both lenses' images as
-captured (stamped t_k, before the controller sees them), then the steering command stamped
-t_k + latency with the set speed, then the odometry of the car at t_k (pose, body velocities).
+What it writes, per control step k (capture stamp t_k: EPOCH_NS + k * DT_NS under uniform frame
+timing, the drawn capture time otherwise): both lenses' images as captured (each stamped with
+the world's ``lens_stamps`` when ``stereo_offsets``: the right lens a drawn stereo offset later
+under drawn timing; else both t_k),
+then the steering command stamped t_k + latency (its publication) with the set speed, then the
+odometry of the car at t_k (pose, body velocities). The reader pairs each image with the latest
+command stamped at or before it (lib.data.log.pair_latest), as the real recorder did: a command
+published after the next capture labels that next image, not its own.
 The bag is written atomically by :class:`lib.data.DriveLogWriter`: on any exception
 (KeyboardInterrupt and a SIGTERM turned into one included) the writer is aborted and no bag is
 left behind.
@@ -22,20 +27,26 @@ class BagRecorder(Observer):
 
     lenses = LENSES
 
-    def __init__(self, path, fmt: str = "sqlite3", compressed: bool = False):
+    def __init__(self, path, fmt: str = "sqlite3", compressed: bool = False,
+                 stereo_offsets: bool = False):
+        """``stereo_offsets``: stamp each lens with the world's ``lens_stamps`` (under drawn
+        frame timing the right lens a real stereo offset after the left); off: both lenses
+        carry the capture stamp, so both are paired alike and a set has as many of each."""
         self.path, self.fmt, self.compressed = Path(path), fmt, compressed
-        self.writer = None
+        self.stereo_offsets = stereo_offsets
+        self.writer = self.world = None
         self.speed = 0.0
 
     def start(self, world) -> None:
         if self.writer is not None:
             raise RuntimeError(f"{self.path}: a BagRecorder records one run")
-        self.speed = world.spec.speed
+        self.speed, self.world = world.spec.speed, world
         self.writer = DriveLogWriter(self.path, fmt=self.fmt, compressed=self.compressed)
 
     def on_frame(self, k: int, stamp_ns: int, images: dict, state) -> None:
+        stamps = (getattr(self.world, "lens_stamps", None) or {}) if self.stereo_offsets else {}
         for lens in LENSES:
-            self.writer.write_image(lens, stamp_ns, images[lens])
+            self.writer.write_image(lens, stamps.get(lens, stamp_ns), images[lens])
 
     def on_command(self, stamp_ns: int, cmd: float, latency_s: float, state, car) -> None:
         w = self.writer

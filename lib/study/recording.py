@@ -6,6 +6,7 @@ and when either changes the sets are recorded again.
 """
 from __future__ import annotations
 
+import bisect
 import shutil
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -15,8 +16,10 @@ import numpy as np
 from lib import cache, config
 from lib.config import Profile, get_profile
 from lib.progress import tqdm
+from lib.sim.spec import MAX_RUN_S, RunSpec
 from lib.sim.track import load_track
-from lib.sim.world import run_closed_loop
+from lib.sim.world import World
+from lib.study.experts import expert_spec
 from lib.study.grids import build_controller
 from lib.study.recorder import BagRecorder
 
@@ -59,11 +62,21 @@ RECORDING_CODE = ("sim", "control", "config.py", "data", "study/recorder.py")
 """Parts of lib whose change makes recorded data stale."""
 
 
+SKEW_NS = 100_000_000
+"""The readers' default pairing skew (lib.data.sources.load_logs max_skew_s = 0.1 s), ns."""
+
+
 def record_set(spec: RecordSpec, folder: Path, track: str = "paper",
                speed: float = config.SPEED_LOW) -> list[Path]:
-    """Record ``spec`` into ``folder`` as one bag per run until ``spec.frames`` are recorded."""
+    """Record ``spec`` into ``folder`` as one bag per run until ``spec.frames`` are recorded.
+
+    The runs have the real car's timing (:func:`lib.study.experts.expert_spec`): the PD sets the
+    real PD run's frame intervals and the PD's latency distribution, the human sets the real
+    person run's intervals. A run stops once ``frames`` of its images will be paired by the
+    reader (the latest command published at or before the image, within SKEW_NS): the first
+    image of a PD run has no command yet, nor has an image after a gap longer than the skew."""
     trk = load_track(track)
-    latency = config.PD_LATENCY_MS if spec.controller == "pd" else 0.0
+    timing = expert_spec("pd" if spec.controller == "pd" else "person")
     folder.mkdir(parents=True, exist_ok=True)
     bags, total, run = [], 0, 0
     while total < spec.frames:
@@ -72,20 +85,33 @@ def record_set(spec: RecordSpec, folder: Path, track: str = "paper",
         seed = spec.seed + run
         controller = build_controller(spec.controller, trk, seed, speed)
         path = folder / f"{spec.name}_{run:02d}"
-        remaining = spec.frames - total
-        # the recorder pairs each image with the latest command stamped at or before it: with a
-        # latency the first image of a run has none, so ask for one step more
-        unpaired = 1 if latency > 0 else 0
-        result = run_closed_loop(controller, track=trk, speed=speed, laps=10_000,
-                                 start=(spec.start + 0.37 * run) % 1.0, direction=spec.direction,
-                                 lighting="constant", seed=seed, latency_ms=latency,
-                                 actuation_ms=config.ACTUATION_MS,
-                                 max_time_s=(remaining - 1 + unpaired) * config.DT,
-                                 observers=[BagRecorder(path, compressed=True)])
-        total += int(result.summary["frames"]) - unpaired
+        rs = RunSpec(trk, speed=speed, laps=10_000, start=(spec.start + 0.37 * run) % 1.0,
+                     direction=spec.direction, lighting="constant", seed=seed,
+                     max_time_s=min(MAX_RUN_S, (spec.frames - total + 2) * 0.2 + 5.0), **timing)
+        total += _record_run(controller, rs, path, spec.frames - total)
         bags.append(path)
         run += 1
     return bags
+
+
+def _record_run(controller, spec: RunSpec, path: Path, frames: int) -> int:
+    """One recorded run until ``frames`` paired images (or its end): the number paired."""
+    zero_latency = spec.latency_dist == "fixed" and spec.latency_ms == 0
+    cams = tuple(getattr(controller, "cameras", ("left", "right")))
+    pubs, paired = [], 0
+    if callable(getattr(controller, "reset", None)):
+        controller.reset()
+    with World(spec, cams, [BagRecorder(path, compressed=True)]) as world:
+        obs = world.reset()
+        while not world.done:
+            stamp = world.stamp_ns
+            j = bisect.bisect_right(pubs, stamp) - 1
+            paired += zero_latency or (j >= 0 and stamp - pubs[j] <= SKEW_NS)
+            if paired >= frames:
+                world.stop()
+            obs = world.step(controller(obs))
+            pubs.append(stamp + int(round(world.trace.rows[-1].latency_s * 1e9)))
+    return paired
 
 
 def ensure_datasets(profile: Profile | None = None, track: str = "paper",
