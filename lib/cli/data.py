@@ -34,6 +34,24 @@ def _format_info(info: dict) -> str:
     return "\n".join(lines)
 
 
+def add_topic_arguments(p) -> None:
+    """``--image-topic`` (repeatable), ``--steering-topic`` and ``--max-skew``: how a bag is read
+    (info, train and evaluate share them; :func:`topic_options` turns them into keywords)."""
+    p.add_argument("--image-topic", action="append", default=None, metavar="TOPIC",
+                   help="image topic (repeat for several; default: the ZED lenses, or the bag's "
+                        "one image topic)")
+    p.add_argument("--steering-topic", default=None, metavar="TOPIC",
+                   help="steering topic (default: the one AckermannDriveStamped topic)")
+    p.add_argument("--max-skew", type=float, default=0.1, metavar="S",
+                   help="oldest command an image may be paired with, s (default 0.1)")
+
+
+def topic_options(args) -> dict:
+    """The keywords of :func:`lib.data.sources.load_logs` that the topic arguments set."""
+    return {"image_topic": args.image_topic, "steering_topic": args.steering_topic,
+            "max_skew_s": args.max_skew}
+
+
 def _info(args) -> int:
     info = log_info(args.path, args.image_topic, args.steering_topic, args.max_skew)
     print(json.dumps(info, indent=2) if args.json else _format_info(info))
@@ -56,12 +74,7 @@ def register(subparsers) -> None:
                                           "unpaired images of a drive log.")
     p.add_argument("path", type=Path, metavar="BAG_OR_FOLDER")
     p.add_argument("--json", action="store_true", help="print JSON")
-    p.add_argument("--image-topic", action="append", default=None, metavar="TOPIC",
-                   help="image topic (repeat for several; default: every image topic)")
-    p.add_argument("--steering-topic", default=None, metavar="TOPIC",
-                   help="steering topic (default: the one AckermannDriveStamped topic)")
-    p.add_argument("--max-skew", type=float, default=0.1, metavar="S",
-                   help="oldest command an image may be paired with, s (default 0.1)")
+    add_topic_arguments(p)
     p.set_defaults(func=_info)
 
     q = subparsers.add_parser("import-real", help="convert an authors' real folder to a bag",

@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from lib.cli.data import add_topic_arguments, topic_options
 from lib.data.sources import CAMERAS
 from lib.errors import DataError
 from lib.learning.evaluate import WITHIN_DEG, evaluate_checkpoint
@@ -13,7 +14,8 @@ from lib.progress import interactive
 def _cmd_evaluate(args) -> int:
     """``python -m lib evaluate``: score a checkpoint on drive logs."""
     result = evaluate_checkpoint(args.model, list(args.data), camera=args.camera,
-                                 progress=not args.json and interactive())
+                                 progress=not args.json and interactive(),
+                                 topics=topic_options(args))
     if args.json:
         try:
             text = json.dumps(result, indent=1, allow_nan=False)  # NaN is not JSON: never print it
@@ -35,5 +37,6 @@ def register(subparsers) -> None:
     p.add_argument("--model", required=True, type=Path, metavar="PATH.pt")
     p.add_argument("--data", required=True, nargs="+", type=Path, metavar="BAG_OR_FOLDER")
     p.add_argument("--camera", choices=CAMERAS, default="both")
+    add_topic_arguments(p)
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
     p.set_defaults(func=_cmd_evaluate)

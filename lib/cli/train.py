@@ -5,6 +5,7 @@ import argparse
 from pathlib import Path
 
 from lib import config
+from lib.cli.data import add_topic_arguments, topic_options
 from lib.data.sources import CAMERAS
 from lib.errors import ConfigError
 from lib.learning.train import SEED_MAX, fit
@@ -45,6 +46,7 @@ def _cmd_train(args) -> int:
             cfg[key] = value
     profile = config.get_profile(args.profile)
     res = fit(args.model, cfg, list(args.data), profile, args.out, camera=args.camera,
+              topics=topic_options(args),
               augment=args.augment, epochs=args.epochs, seed=args.seed, resume=not args.fresh,
               progress=not args.quiet and interactive())  # no bar fragments in logs or pipes
     m = res.val_metrics
@@ -67,6 +69,7 @@ def register(subparsers) -> None:
     p.add_argument("--profile", choices=tuple(config.PROFILES),
                    help="run sizes and hyper-parameters (default: $RACECAR_PROFILE or default)")
     p.add_argument("--camera", choices=CAMERAS, default="both")
+    add_topic_arguments(p)
     p.add_argument("--variant", choices=VARIANTS, help="cnn_lstm: true sequence or stacked frames")
     p.add_argument("--solver", choices=ODE_METHODS, help="cnn_node: fixed-step ODE solver")
     p.add_argument("--mode", choices=NODE_MODES, help="cnn_node: (a) evolved feature, (b) ODE-RNN")

@@ -76,11 +76,16 @@ def predict(model: torch.nn.Module, frameset, mean, std, batch_size: int = 256,
     return pred
 
 
-def checkpoint_frameset(ckpt: dict, logs_or_frameset, camera: str = "both", progress: bool = False):
-    """The FrameSet a checkpoint expects (its input size, sequence length and label saturation)."""
+def checkpoint_frameset(ckpt: dict, logs_or_frameset, camera: str = "both", progress: bool = False,
+                        topics: dict | None = None):
+    """The FrameSet a checkpoint expects (its input size, sequence length and label saturation).
+
+    ``topics``: keywords for :func:`lib.data.sources.load_logs` (image_topic, steering_topic,
+    max_skew_s) when bags are read from paths.
+    """
     pre = ckpt["preprocess"]
     hw, seq_len, sat = tuple(pre["input_hw"]), int(pre["seq_len"]), ckpt.get("label_saturation")
-    data = load_logs(logs_or_frameset, camera, progress)
+    data = load_logs(logs_or_frameset, camera, progress, **(topics or {}))
     if isinstance(data, list):
         fs = build_frameset(data, hw, seq_len=seq_len, camera=camera,
                             saturate=sat == config.STEER_LIMIT, progress=progress)
@@ -96,14 +101,14 @@ def checkpoint_frameset(ckpt: dict, logs_or_frameset, camera: str = "both", prog
 
 
 def evaluate_checkpoint(path, logs_or_frameset, camera: str = "both", batch_size: int = 256,
-                        progress: bool = True) -> dict:
+                        progress: bool = True, topics: dict | None = None) -> dict:
     """Metrics of the checkpoint at ``path`` on logs (paths or DriveLogs) or a FrameSet.
 
     The checkpoint is loaded and checked before any data is read (no bar starts for a bad file);
     predictions that are not finite are a CheckpointError, never a NaN score.
     """
     model, ckpt = load_checkpoint(path)
-    fs = checkpoint_frameset(ckpt, logs_or_frameset, camera, progress)
+    fs = checkpoint_frameset(ckpt, logs_or_frameset, camera, progress, topics)
     pre = ckpt["preprocess"]
     pred = predict(model, fs, np.float32(pre["mean"]), np.float32(pre["std"]), batch_size, progress)
     bad = int(np.count_nonzero(~np.isfinite(pred)))

@@ -391,7 +391,7 @@ def training_split(data, model, camera: str = "both", augment: bool = False, see
 def fit(model_name: str, model_cfg: dict | None, data, profile: config.Profile | str | None,
         out, *, camera: str = "both", augment: bool | None = None, epochs: int | None = None,
         batch_size: int | None = None, lr: float | None = None, seed: int | None = None,
-        resume: bool = True, progress: bool = True) -> TrainResult:
+        resume: bool = True, progress: bool = True, topics: dict | None = None) -> TrainResult:
     """Train ``model_name`` on ``data`` (paths, DriveLogs or a FrameSet) and save it at ``out``.
 
     Builds the frameset at the model's input size and sequence length (labels saturated to
@@ -399,7 +399,7 @@ def fit(model_name: str, model_cfg: dict | None, data, profile: config.Profile |
     to the training split alone), splits 85/15 with the profile's seed, takes the z-score
     statistics of the training split, and trains with the profile's hyper-parameters (each
     overridable). Real folders given as paths are capped at ``profile.real_max_frames`` per
-    camera.
+    camera; ``topics`` (image_topic, steering_topic, max_skew_s) say how bags are read.
     """
     out = check_out(out)  # before any work: a bad output path fails in a second, not an epoch
     if not isinstance(profile, config.Profile):
@@ -413,7 +413,7 @@ def fit(model_name: str, model_cfg: dict | None, data, profile: config.Profile |
         config.seed_everything(seed)
         model = build_model(model_name, **cfg)
         augment = (model_name == "cnn") if augment is None else augment
-        logs = load_logs(data, camera, progress, profile.real_max_frames)
+        logs = load_logs(data, camera, progress, profile.real_max_frames, **(topics or {}))
         train_fs, val_fs, description = training_split(logs, model, camera, augment, seed, progress)
         mean, std = zscore_stats(train_fs)
         meta = {"model_name": model_name, "model_cfg": model.cfg,
