@@ -80,7 +80,7 @@ def check_writable(path, what: str = "output") -> Path:
     if not parent.is_dir():
         raise OutputError(f"{path}: cannot write the {what} under {parent}, which is a file")
     try:
-        fd, probe = tempfile.mkstemp(prefix=f".probe.{os.getpid()}.", dir=parent)
+        fd, probe = tempfile.mkstemp(prefix=f".probe.{os.getpid()}.", suffix=".tmp", dir=parent)
     except OSError as exc:
         raise OutputError(f"{path}: cannot write the {what} in {parent} ({_os_reason(exc)})") from None
     os.close(fd)
