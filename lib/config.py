@@ -43,9 +43,11 @@ def runs_dir() -> Path:
     return work_dir() / "runs"
 
 
-def reports_dir() -> Path:
-    """Figures and tables written by the notebooks: ``<work dir>/reports`` (git-ignored)."""
-    return work_dir() / "reports"
+def reports_dir(profile: str | None = None) -> Path:
+    """Figures and tables written by the notebooks: ``<work dir>/reports/<profile>`` (git-ignored),
+    one folder per profile, so a smoke run never overwrites the main job's figures; ``profile``
+    defaults to the active one (:func:`get_profile`)."""
+    return work_dir() / "reports" / (profile or get_profile().name)
 
 # --------------------------------------------------------------------------------------------
 # The car and its sensors (MIT Racecar)
@@ -219,7 +221,11 @@ class Profile:
     dagger_rollout_s: float = 20.0
     """Simulated seconds of each DAgger (and DART) rollout, s."""
     dagger_speeds: tuple = SPEEDS
-    """Speeds of the rollouts, m/s (x the profile's starts x both directions x the tracks)."""
+    """Speeds of the rollouts, m/s (x dagger_starts x both directions x the tracks)."""
+    dagger_starts: tuple = (0.0, 0.25, 0.5, 0.75)
+    """Starting points of the rollouts, fractions of the arc length."""
+    dagger_epochs: int = 0
+    """Epochs of each DAgger retrain (0 = the model's profile epochs, cnn_epochs or seq_epochs)."""
     dagger_random_tracks: int = 2
     """Random tracks (lib.sim.trackgen) driven besides the paper track in the rollouts."""
     dagger_beta0: float = 1.0
@@ -239,7 +245,7 @@ PROFILES = {
         model_lightings=("constant",),
         cnn_epochs=1, cnn_batch=32, cnn_input=64, seq_epochs=1, seq_batch=64,
         stacked_input=(33, 100), real_max_frames=60,
-        dagger_iterations=2, dagger_rollout_s=1.0, dagger_speeds=(SPEED_LOW,),
+        dagger_iterations=2, dagger_rollout_s=1.0, dagger_speeds=(SPEED_LOW,), dagger_starts=(0.0,),
         dagger_random_tracks=0, dagger_eval_laps=1),
     "default": Profile(
         name="default", pd_train_frames=900, pd_test_frames=600, human_frames=900,
@@ -247,7 +253,8 @@ PROFILES = {
         sweep_gains=(0.03, 0.1, 0.3, 1.0), sweep_laps=2, model_lightings=("constant",),
         cnn_epochs=4, cnn_batch=64, cnn_input=64, seq_epochs=7, seq_batch=64,
         stacked_input=(33, 100), real_max_frames=0,
-        dagger_iterations=4, dagger_rollout_s=6.0, dagger_random_tracks=1, dagger_eval_laps=2),
+        dagger_iterations=3, dagger_rollout_s=5.0, dagger_starts=(0.0,), dagger_random_tracks=1,
+        dagger_epochs=3, dagger_eval_laps=2),
     "paper": Profile(name="paper"),
 }
 """The three profiles by name."""
@@ -260,6 +267,19 @@ def get_profile(name: str | None = None) -> Profile:
         return PROFILES[name]
     except KeyError:
         raise ConfigError(f"unknown profile {name!r}; choose one of {', '.join(PROFILES)}") from None
+
+
+def set_profile(name: str | None = None) -> Profile:
+    """Make ``name`` (else ``RACECAR_PROFILE``, else ``default``) the profile of this process and
+    of every process it starts, and return it.
+
+    A notebook's parameters cell decides for the whole notebook through this: every lib function
+    that falls back to :func:`get_profile` — and every worker a closed-loop grid spawns — then
+    sees the same profile (``papermill -p PROFILE smoke`` runs everything in the smoke profile).
+    """
+    profile = get_profile(name)
+    os.environ["RACECAR_PROFILE"] = profile.name
+    return profile
 
 
 def profile_dict(profile: Profile) -> dict:

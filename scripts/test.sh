@@ -3,6 +3,7 @@
 # (profile: RACECAR_PROFILE, default "smoke").
 source "$(dirname "$0")/setup.sh"
 export RACECAR_PROFILE=${RACECAR_PROFILE:-smoke}
+export RACECAR_PROGRESS=${RACECAR_PROGRESS:-0}   # executed notebooks keep no progress bars
 set +e
 python -m pytest tests notebooks --nbval-lax --nbval-current-env -p no:cacheprovider -rs --durations=8 "$@"
 rc=$?

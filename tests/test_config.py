@@ -35,3 +35,19 @@ def test_seeding_is_repeatable_and_streams_independent():
     assert not np.array_equal(x, config.make_rng(1, "lighting").random(5))
     g1, g2 = config.torch_generator(0, 1), config.torch_generator(0, 1)
     assert torch.equal(torch.rand(3, generator=g1), torch.rand(3, generator=g2))
+
+
+def test_set_profile_decides_for_the_process_and_its_children(monkeypatch):
+    import os
+    import subprocess
+    import sys
+
+    monkeypatch.delenv("RACECAR_PROFILE", raising=False)
+    assert config.set_profile("smoke").name == "smoke"
+    assert os.environ["RACECAR_PROFILE"] == "smoke" and config.get_profile().name == "smoke"
+    child = subprocess.run([sys.executable, "-c", "from lib import config; print(config.get_profile().name)"],
+                           capture_output=True, text=True, check=True)
+    assert child.stdout.strip() == "smoke"
+    with pytest.raises(ConfigError, match="unknown profile 'huge'"):
+        config.set_profile("huge")
+    assert os.environ["RACECAR_PROFILE"] == "smoke"      # a bad name changes nothing

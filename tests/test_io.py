@@ -134,3 +134,14 @@ def test_output_lock_is_exclusive_reentrant_and_survives_a_dead_holder(tmp_path)
             assert lock.read_text().strip() == str(os.getpid())
         assert lock.exists()
     assert list(tmp_path.iterdir()) == []  # released: the lock file is gone
+
+
+def test_progress_bars_are_off_when_racecar_progress_is_0(monkeypatch):
+    from lib.progress import tqdm
+
+    monkeypatch.setenv("RACECAR_PROGRESS", "0")
+    assert tqdm(range(3)).disable is True
+    monkeypatch.setenv("RACECAR_PROGRESS", "1")
+    bar = tqdm(range(3))                  # pytest's stderr is no terminal
+    assert bar.disable is False and bar.leave is False and bar.mininterval == 5.0
+    bar.close()

@@ -10,14 +10,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from lib.study import report  # noqa: E402
-from lib.study.report import markdown_table, save_figure, save_table  # noqa: E402
+from lib.study.report import markdown_table, save_figure, save_table, show_table  # noqa: E402
 
 
 def test_save_figure_writes_png_and_pdf_and_no_temporary_file(tmp_path):
     fig, ax = plt.subplots(figsize=(2, 1.5))
     ax.plot([0, 1, 2], [0, 1, 0])
     try:
-        out = save_figure(fig, "curve", folder=tmp_path / "figs")
+        assert save_figure(fig, "curve", folder=tmp_path / "figs") is None
+        out = tmp_path / "figs" / "curve.png"
     finally:
         plt.close(fig)
     folder = tmp_path / "figs"  # created on demand
@@ -36,15 +37,23 @@ def test_save_figure_overwrites_in_place(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["f.pdf", "f.png"]
 
 
-def test_save_figure_defaults_to_reports_dir(tmp_path, monkeypatch):
+def test_save_figure_defaults_to_the_profiles_reports_dir(tmp_path, monkeypatch):
     monkeypatch.setenv("RACECAR_WORKDIR", str(tmp_path))
+    monkeypatch.setenv("RACECAR_PROFILE", "smoke")
     fig = plt.figure(figsize=(1, 1))
-    try:
-        out = save_figure(fig, "x")
-    finally:
-        plt.close(fig)
-    assert out == tmp_path / "reports" / "x.png" and out.exists()
-    assert (tmp_path / "reports" / "x.pdf").exists()
+    save_figure(fig, "x")
+    assert (tmp_path / "reports" / "smoke" / "x.png").exists()
+    assert (tmp_path / "reports" / "smoke" / "x.pdf").exists()
+    assert not plt.fignum_exists(fig.number)      # closed: a notebook shows it once
+    monkeypatch.setenv("RACECAR_PROFILE", "default")
+    save_figure(plt.figure(figsize=(1, 1)), "x")
+    assert (tmp_path / "reports" / "default" / "x.png").exists()
+
+
+def test_show_table_prints_once_and_returns_nothing(capsys):
+    assert show_table([{"a": 1, "b": "x|y"}]) is None
+    out = capsys.readouterr().out
+    assert out.count("| a | b |") == 1 and "x\\|y" in out      # a | in a cell is escaped
 
 
 def test_markdown_table_formats_floats():

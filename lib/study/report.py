@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import csv
 import io
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,15 +16,33 @@ from lib import config
 from lib.io import atomic_write
 
 
-def save_figure(fig, name: str, folder: Path | None = None, dpi: int = 110) -> Path:
-    """Write ``fig`` to ``reports/<name>.png`` and ``.pdf``; return the PNG path."""
+def save_figure(fig, name: str, folder: Path | None = None, dpi: int = 110,
+                show: bool = True) -> None:
+    """Write ``fig`` to ``reports/<profile>/<name>.png`` and ``.pdf``; show it where it is made.
+
+    In a notebook (an IPython kernel) the figure is displayed inline once, then closed, so a
+    pyplot figure is not shown a second time at the end of the cell; elsewhere nothing is shown.
+    Returns nothing, so a cell that ends with it shows the figure and no file path.
+    """
     folder = Path(folder or config.reports_dir())
     folder.mkdir(parents=True, exist_ok=True)
     for ext in ("png", "pdf"):
         buf = io.BytesIO()
         fig.savefig(buf, format=ext, dpi=dpi, bbox_inches="tight")
         atomic_write(folder / f"{name}.{ext}", buf.getvalue())
-    return folder / f"{name}.png"
+    if show and _in_notebook():
+        from IPython.display import Image, display  # lazily: IPython only exists in a kernel
+
+        display(Image(data=(folder / f"{name}.png").read_bytes(), format="png"))
+    if "matplotlib.pyplot" in sys.modules:
+        sys.modules["matplotlib.pyplot"].close(fig)
+
+
+def _in_notebook() -> bool:
+    """True inside a Jupyter kernel (not a plain python or pytest process)."""
+    ipython = sys.modules.get("IPython")
+    shell = ipython.get_ipython() if ipython is not None else None
+    return shell is not None and type(shell).__name__ == "ZMQInteractiveShell"
 
 
 def _fmt(value) -> str:
@@ -43,7 +62,8 @@ def markdown_table(rows: list[dict], columns: list[str] | None = None) -> str:
     columns = columns or list(rows[0])
     lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     for row in rows:
-        lines.append("| " + " | ".join(_fmt(row.get(c, "")) for c in columns) + " |")
+        lines.append("| " + " | ".join(_fmt(row.get(c, "")).replace("|", "\\|") for c in columns)
+                     + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -63,15 +83,16 @@ def save_table(rows: list[dict], name: str, folder: Path | None = None,
     return md
 
 
-def show_table(rows: list[dict], name: str | None = None, columns: list[str] | None = None):
-    """Display ``rows`` as Markdown in a notebook (and save them when ``name`` is given)."""
+def show_table(rows: list[dict], name: str | None = None, columns: list[str] | None = None) -> None:
+    """Display ``rows`` as Markdown in a notebook, or print them elsewhere (and save them when
+    ``name`` is given). Returns nothing, so a notebook shows the table once."""
     md = save_table(rows, name, columns=columns) if name else markdown_table(rows, columns)
-    try:
-        from IPython.display import Markdown, display
+    if _in_notebook():
+        from IPython.display import Markdown, display  # lazily: IPython only exists in a kernel
+
         display(Markdown(md))
-    except ImportError:  # outside IPython
+    else:
         print(md)
-    return md
 
 
 PAPER_SET = [

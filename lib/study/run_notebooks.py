@@ -17,6 +17,7 @@ from lib import config
 from lib.config import ROOT, get_profile
 from lib.errors import RacecarError
 from lib.io import atomic_write
+from lib.progress import PROGRESS_ENV
 
 
 def notebooks(folder: Path = ROOT / "notebooks") -> list[Path]:
@@ -61,7 +62,8 @@ def main(argv: list[str] | None = None) -> int:
     if missing:
         print(f"error: {missing[0]}: no such notebook", file=sys.stderr)
         return 2
-    os.environ["RACECAR_PROFILE"] = profile.name
+    config.set_profile(profile.name)
+    os.environ[PROGRESS_ENV] = "0"          # executed notebooks keep no progress bars
     config.reports_dir().mkdir(parents=True, exist_ok=True)
     paths = args.notebooks or notebooks()
     if not paths:
