@@ -60,8 +60,10 @@ def test_saturated(paper):
         d.reset()
         st = SimpleNamespace(x=x - side * math.sin(h), y=y + side * math.cos(h),
                              yaw=h + side * 1.2, v=0.6)
-        u = d(SimpleNamespace(t=0.0, left=None, right=None, state=st))
-        assert u == -side * config.STEER_LIMIT
+        # the person sees it a reaction time late and moves the stick at a limited rate
+        us = [d(SimpleNamespace(t=k * config.DT, left=None, right=None, state=st))
+              for k in range(25)]
+        assert us[0] == 0.0 and us[-1] == -side * config.STEER_LIMIT
     cmds = drive(HumanDriver(paper, noise=1.0), paper, seconds=4)[0]   # wild noise
     assert np.abs(cmds).max() == config.STEER_LIMIT
 
@@ -72,7 +74,8 @@ def test_drifts_off_the_line_and_recovers(paper):
     assert np.abs(quiet).max() < 0.08                       # pure pursuit alone hugs the line
     assert np.abs(quiet).max() + 0.08 < np.abs(offs).max() < 0.32   # drifts of 0.10-0.25 m
     assert np.mean(np.abs(offs) < 0.05) > 0.4               # ... and it comes back to the line
-    assert np.abs(np.diff(cmds)).max() < 0.1                # smooth: no bang-bang steering
+    d = HumanDriver(paper)                                  # smooth: the stick's rate limit
+    assert np.abs(np.diff(cmds)).max() <= d.rate_limit * config.DT + 1e-9
 
 
 @pytest.mark.parametrize("reverse", [False, True])

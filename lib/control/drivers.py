@@ -30,9 +30,10 @@ from lib.sim.track import load_track
 PERSON_DRIVER_JSON = Path(__file__).with_name("person_driver.json")
 """The fitted person-driver parameters (written by lib.study.experts.fit_person_driver)."""
 PERSON_DEFAULTS = {"reaction_time": 0.14, "rate_limit": 2.5, "deadband": 0.072, "min_hold": 0.20,
-                   "gain": 1.0}
+                   "gain": 1.0, "lookahead_time": 0.6, "noise": math.radians(2.0)}
 """The model's parameters before a fit: reaction time s, rate limit rad/s, dead-band rad, minimum
-hold s and gain (docs/DECISIONS.md; from the open-loop fit on the real person run)."""
+hold s and gain (docs/DECISIONS.md; from the open-loop fit on the real person run), preview time
+s and perception noise rad."""
 
 
 def person_defaults() -> dict:
@@ -49,29 +50,32 @@ class HumanDriver:
 
     cameras: tuple = ()
 
-    def __init__(self, track, seed: int = 0, lookahead: float = 0.5, lookahead_time: float = 0.25,
-                 noise: float = math.radians(2.0), noise_tau: float = 0.5, drift: float = 10.0,
+    def __init__(self, track, seed: int = 0, lookahead: float = 0.5,
+                 lookahead_time: float | None = None, noise: float | None = None,
+                 noise_tau: float = 0.5, drift: float = 10.0,
                  drift_offset: tuple = (0.10, 0.25), speed: float = config.SPEED_LOW,
                  reaction_time: float | None = None, rate_limit: float | None = None,
                  deadband: float | None = None, min_hold: float | None = None,
                  gain: float | None = None):
         """track: a Track or a track name/path; lookahead (m) + lookahead_time (s) * v gives the
-        lookahead distance; noise: OU perception noise std (rad) with correlation time noise_tau
+        lookahead distance (a preview of 0.25 s, the old continuous driver's, oscillates off
+        the track at 1.2 m/s with the reaction time and the hold); noise: OU perception noise std (rad) with correlation time noise_tau
         (s); drift: mean time between drift episodes (s, 0 = none), each taking the car
         drift_offset[0]..[1] m off the line and back; speed: nominal m/s when obs.state has no v;
         reaction_time s, rate_limit rad/s, deadband rad (0 = steer continuously), min_hold s and
-        gain: the intermittent steering (None: :func:`person_defaults`)."""
+        gain: the intermittent steering. None: :func:`person_defaults` (the fitted values)."""
         if track is None:
             raise ConfigError("HumanDriver: a track (Track, name or path) is required")
         if isinstance(track, (str, Path)):
             track = load_track(track)
+        given = dict(reaction_time=reaction_time, rate_limit=rate_limit, deadband=deadband,
+                     min_hold=min_hold, gain=gain, lookahead_time=lookahead_time, noise=noise)
+        p = {k: (v if given[k] is None else float(given[k])) for k, v in person_defaults().items()}
+        lookahead_time, noise = p["lookahead_time"], p["noise"]
         lo, hi = drift_offset
         if not (0 <= lo <= hi) or lookahead <= 0 or noise < 0 or noise_tau <= 0 or drift < 0:
             raise ConfigError("HumanDriver: lookahead and noise_tau must be > 0, noise and drift "
                               ">= 0, and 0 <= drift_offset[0] <= drift_offset[1]")
-        given = dict(reaction_time=reaction_time, rate_limit=rate_limit, deadband=deadband,
-                     min_hold=min_hold, gain=gain)
-        p = {k: (v if given[k] is None else float(given[k])) for k, v in person_defaults().items()}
         if not (0 <= p["reaction_time"] <= 1 and p["rate_limit"] > 0 and p["deadband"] >= 0
                 and 0 <= p["min_hold"] <= 5 and 0 < p["gain"] <= 3):
             raise ConfigError("HumanDriver: reaction_time in [0, 1] s, rate_limit > 0, deadband "

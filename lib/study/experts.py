@@ -9,10 +9,12 @@ the fit of the person-like driver to the real person run.
 - :func:`expert_stats`: short closed-loop runs of the PD or the person-like driver with the real
   timing (frame_timing "pd" / "person", the PD's latency distribution), both directions, through
   :mod:`lib.sim.world`, and their label statistics;
-- :func:`fit_person_driver`: a small grid over the person driver's dead-band and gain (the
-  reaction time, minimum hold and rate limit come from the open-loop fit of the real run, see
-  docs/DECISIONS.md), scored against the real person run's rate, autocorrelation at 0.2 s, std
-  and big-turn share; the best values are written to ``lib/control/person_driver.json``.
+- :func:`fit_person_driver`: a small grid over the person driver's dead-band, gain, preview time
+  and perception noise (the reaction time, minimum hold and rate limit come from the open-loop
+  fit of the real run, see docs/DECISIONS.md), scored against the real person run's rate,
+  autocorrelation at 0.2 s, std and big-turn share; a candidate must also drive a lap at
+  1.2 m/s both ways on every built-in track without leaving the lane (the fast sets are recorded at that speed); the
+  best values are written to ``lib/control/person_driver.json``.
 """
 from __future__ import annotations
 
@@ -30,6 +32,7 @@ from lib.data.log import pair_latest
 from lib.data.real import scan_real_folder
 from lib.errors import ConfigError
 from lib.io import atomic_write
+from lib.sim.track import BUILTIN_TRACKS
 from lib.sim.world import run_closed_loop
 from lib.study.realstats import label_stats
 
@@ -37,8 +40,9 @@ KINDS = ("pd", "person")
 """The two experts: the authors' PD and the person (joystick) driver."""
 GOAL = {"rate_ratio": (0.7, 1.4), "ac_abs_diff": 0.08}
 """Issue 12's goal: mean abs steering rate within 0.7-1.4x the real, |delta ac(0.2 s)| <= 0.08."""
-FIT_GRID = {"deadband": (0.03, 0.05, 0.072, 0.10), "gain": (1.0, 1.15, 1.3)}
-"""The person driver's fitted parameters and their candidate values (rad, x)."""
+FIT_GRID = {"deadband": (0.03, 0.05, 0.072), "gain": (1.15, 1.3), "lookahead_time": (0.45, 0.6),
+            "noise": (math.radians(2.0), math.radians(2.75), math.radians(3.5))}
+"""The person driver's fitted parameters and their candidate values (rad, x, s, rad)."""
 
 
 def real_label_stats(root=None) -> dict:
@@ -53,14 +57,14 @@ def real_label_stats(root=None) -> dict:
     return out
 
 
-def paired_labels(trace: dict) -> tuple[np.ndarray, np.ndarray]:
-    """(capture stamps s, labels rad) of a closed-loop trace, paired as a recorder's bag is:
-    the latest command published (t + latency_s) at or before each capture; captures with none
-    are dropped."""
+def paired_labels(trace: dict, max_skew_s: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+    """(capture stamps s, labels rad) of a closed-loop trace, paired as a recorder's bag is read:
+    the latest command published (t + latency_s) at or before each capture, at most
+    ``max_skew_s`` (the readers' default) older; captures with none are dropped."""
     t = np.asarray(trace["t"], float)
     img = np.round(t * 1e9).astype(np.int64)
     pub = np.round((t + np.asarray(trace["latency_s"], float)) * 1e9).astype(np.int64)
-    idx = pair_latest(img, pub, 10**12)
+    idx = pair_latest(img, pub, int(round(max_skew_s * 1e9)))
     ok = idx >= 0
     return t[ok], np.asarray(trace["steer_cmd"], float)[idx[ok]]
 
@@ -124,6 +128,21 @@ def person_score(sim: dict, real: dict) -> float:
             + ((sim["big_share"] - real["big_share"]) / 0.1) ** 2)
 
 
+def drives_fast(params: dict, seeds=(0, 1, 2, 3)) -> bool:
+    """Whether the person driver with ``params`` drives a lap at SPEED_HIGH both ways on every
+    built-in track without leaving the lane, with the closed-loop grids' delays (PD_LATENCY_MS +
+    ACTUATION_MS, which lib.study.grids applies to every controller), for each of ``seeds`` (the
+    perception noise and drifts are random); physics only."""
+    for seed, track, direction in itertools.product(seeds, sorted(BUILTIN_TRACKS), ("ccw", "cw")):
+        driver = HumanDriver(track, seed=seed, speed=config.SPEED_HIGH, **params)
+        res = run_closed_loop(driver, track, speed=config.SPEED_HIGH, laps=1, seed=seed,
+                              direction=direction, latency_ms=config.PD_LATENCY_MS,
+                              actuation_ms=config.ACTUATION_MS)
+        if res.ended != "laps":
+            return False
+    return True
+
+
 def fit_person_driver(real: dict | None = None, seconds: float = 25.0, seed: int = 7,
                       grid: dict = FIT_GRID, write: bool = True, log=print) -> dict:
     """Fit the person driver's dead-band and gain to the real person run (a grid of short
@@ -137,13 +156,17 @@ def fit_person_driver(real: dict | None = None, seconds: float = 25.0, seed: int
     rows = []
     for values in itertools.product(*grid.values()):
         params = {**fixed, **dict(zip(grid, values))}
+        if not drives_fast(params):
+            log(f"  {params}: leaves the lane at {config.SPEED_HIGH} m/s, skipped")
+            continue
         sim = expert_stats("person", seconds, seed, params, starts=(0.0, 0.5))
         rows.append({"params": params, "sim": sim, "score": person_score(sim, real)})
         log(f"  {params} -> rate {sim['mean_abs_rate']:.3f} ac {sim['ac_0.2s']:.3f} "
             f"std {sim['std']:.3f} big {sim['big_share']:.3f} score {rows[-1]['score']:.2f}")
     best = min(rows, key=lambda r: r["score"])
     out = {"params": best["params"], "sim": best["sim"], "real": real, "score": best["score"],
-           "method": f"grid over {dict(grid)}; {seconds:g} s runs from s = 0 and 0.5 both ways, "
+           "method": f"grid over {dict(grid)} (candidates that leave the lane at 1.2 m/s "
+                     f"on a built-in track, seeds 0-3, skipped); {seconds:g} s runs from s = 0 and 0.5 both ways, "
                      "frame_timing 'person'; reaction_time, rate_limit and min_hold from the "
                      "open-loop fit of the real person run (docs/DECISIONS.md)",
            "candidates": [{**r["params"], **{k: r["sim"][k] for k in ("mean_abs_rate", "ac_0.2s",
