@@ -1,4 +1,6 @@
-"""The stereo camera: pinhole geometry, the red line's colour, lighting, walls, determinism."""
+"""The stereo camera: pinhole geometry (per lens, from the calibration), the red line's colour,
+lighting, walls, determinism."""
+import dataclasses
 import itertools
 import math
 
@@ -8,12 +10,15 @@ import pytest
 
 from lib import config
 from lib.sim import camera as C
-from lib.sim.camera import CAM_X, LENS_Y, VARIED, Lighting, StereoCamera
-from lib.sim.texture import RED_BGR
+from lib.sim.camera import CALIBRATION, CAM_X, CY_LENS, LENS_Y, VARIED, Lighting, StereoCamera
+from lib.sim.texture import paint_tape, tape_colours
+from lib.study.realstats import in_tape_window
 from lib.sim.track import Track, centerline_from_segments, load_track
 
 cv2.setNumThreads(1)
 R0, R1 = config.ROI_ROWS
+PLAIN = Lighting()
+"""Identity tone, no glare, shadows or noise: for exact geometry checks."""
 
 
 @pytest.fixture(scope="module")
@@ -21,7 +26,12 @@ def straight():
     """A long oval: 10 m straights, the car at its start, centred on the line, heading along it."""
     track = Track(centerline_from_segments([("S", 10.0), ("L", 2.5, 180), ("S", 10.0), ("L", 2.5, 180)]),
                   name="long-oval", source="long-oval")
-    return StereoCamera(track, bumper=False), (1.0, 0.0, 0.0)  # rear axle 1 m into the straight
+    cam = StereoCamera(track, bumper=False)
+    # one tape colour (the left lens's mean, inside the detector's window) for exact geometry: the
+    # calibrated patchy tape only partly passes the detector (test_tape_colours_...)
+    flat = dataclasses.replace(CALIBRATION.look["left"], tape_hue_sd=0.0, tape_sat_sd=0.0, tape_val_sd=0.0)
+    cam._lens_tex = {lens: paint_tape(cam.texture, flat) for lens in LENS_Y}
+    return cam, (1.0, 0.0, 0.0)  # rear axle 1 m into the straight
 
 
 def red_mask(frame):
@@ -42,25 +52,29 @@ def test_line_sits_where_the_pinhole_model_puts_it(straight):
     cam, pose = straight
     centroids = {}
     for lens in ("left", "right"):
-        m = red_mask(cam.render(*pose, lens))[R0:R1] > 0
+        frame = cam.render(*pose, lens, PLAIN)
+        m = red_mask(frame)[R0:R1] > 0   # the fixture's tape is one colour, inside the window
         rows = np.nonzero(m.sum(axis=1) >= 3)[0]
-        assert len(rows) > 0.9 * (R1 - R0)  # the line crosses the whole ROI
         v = rows + R0
+        cy = CY_LENS[lens]
+        # the line crosses the whole ROI, except within 20 rows of the horizon (there far tape
+        # fades, as in a real camera; for the left lens those rows are above the ROI)
+        assert len(rows) > 0.9 * (R1 - max(R0, cy + 20))
         measured = np.array([np.nonzero(m[r])[0].mean() for r in rows])
-        # a floor point LENS_Y to the lens's right at depth Z = FY h / (v - CY): u = CX + FX LENS_Y / Z
-        predicted = C.CX + C.FX * LENS_Y[lens] * (v - C.CY) / (C.FY * C.CAM_HEIGHT)
+        # a floor point LENS_Y to the lens's right at depth Z = FY h / (v - cy): u = CX + FX LENS_Y / Z
+        predicted = C.CX + C.FX * LENS_Y[lens] * (v - cy) / (C.FY * C.CAM_HEIGHT)
         err = np.abs(measured - predicted)
-        assert err[v >= C.MIP_ROWS[2]].max() < 1.0  # rows from the 5-20 mm texture levels
-        assert err.max() < 2.0                       # the farthest rows read 40-80 mm texels
-        ys, xs = np.nonzero(m)
-        centroids[lens] = xs.mean()
-    # the detector's centroid: the left lens sees the line right of centre, the right lens left of
-    # it, by ≈ (B/2)/h times the width-weighted mean of (v - CY) over the ROI (≈ 121 px) ≈ 33 px
-    t = np.arange(R0, R1) - C.CY
-    shift = LENS_Y["left"] / C.CAM_HEIGHT * np.sum(t * t) / np.sum(t)
-    assert centroids["left"] - 320 == pytest.approx(shift, abs=3)
-    assert 320 - centroids["right"] == pytest.approx(shift, abs=3)
-    assert (centroids["left"] + centroids["right"]) / 2 == pytest.approx(320, abs=1.0)
+        assert err[v >= C.MIP_ROWS[2] + cy - C.CY].max() < 1.0  # rows from the 5-20 mm texture levels
+        assert err.max() < 2.0                                    # the farthest rows read 40-80 mm texels
+        det = red_mask(frame)[R0:R1] > 0
+        centroids[lens] = np.nonzero(det)[1].mean()
+        # the detector's centroid: the left lens sees the line right of centre, the right lens left
+        # of it, by ≈ (B/2)/h times the width-weighted mean of (v - cy) over the ROI's floor rows
+        # (≈ 121 px left, ≈ 104 px right, whose horizon is ≈ 20.7 px lower) ≈ 33 / 27 px
+        t = np.arange(max(R0, int(cy) + 1), R1) - cy
+        shift = LENS_Y[lens] / C.CAM_HEIGHT * np.sum(t * t) / np.sum(t)
+        assert centroids[lens] - 320 == pytest.approx(shift, abs=3)
+    assert centroids["left"] > 320 > centroids["right"]
 
 
 def test_lateral_offset_and_heading_move_the_line_the_right_way(straight):
@@ -68,7 +82,7 @@ def test_lateral_offset_and_heading_move_the_line_the_right_way(straight):
 
     def cx(**kw):
         pose = dict(x=x, y=y, yaw=yaw) | kw
-        m = red_mask(cam.render(pose["x"], pose["y"], pose["yaw"], "left"))[R0:R1]
+        m = red_mask(cam.render(pose["x"], pose["y"], pose["yaw"], "left", PLAIN))[R0:R1]
         return np.nonzero(m)[1].mean()
 
     base = cx()
@@ -85,7 +99,7 @@ def test_project_and_homography_agree(straight):
     X, Y = np.array([2.0, 3.5, 1.2]), np.array([0.3, -0.4, 0.0])
     u, v, z = cam.project(X, Y, 0.0, *pose, "right")
     col, row = cam.texture.to_px(X, Y)
-    back = M @ np.stack([u, v - cam.r0, np.ones_like(u)])
+    back = M @ np.stack([u, v - C.FIRST_FLOOR_ROW["right"], np.ones_like(u)])
     assert np.allclose(back[:2] / back[2], [col, row], atol=1e-6)
     assert np.allclose(z, X - (pose[0] + CAM_X), atol=1e-9)
 
@@ -96,9 +110,15 @@ def test_walls_horizon_and_crop():
     x, y = xb - 3.0 - CAM_X, (ya + yb) / 2  # facing the +x wall, 3 m from the lens
     end = cam.floor_end(x, y, 0.0)
     assert end[320] == pytest.approx(C.CY + C.FY * C.CAM_HEIGHT / 3.0, abs=0.05)
-    frame = cam.render(x, y, 0.0)
+    frame = cam.render(x, y, 0.0, "left", PLAIN)
     assert (frame[:C.WALL_ROW0] == frame[0, 0]).all()  # the plain upper wall
-    assert not red_mask(frame)[:C.FIRST_FLOOR_ROW].any()
+    assert not red_mask(frame)[:C.FIRST_FLOOR_ROW["left"]].any()
+    # the right lens's horizon is lower: its plain wall reaches further down, by the same shift
+    right = cam.render(x, y, 0.0, "right", PLAIN)
+    drop = int(round(CY_LENS["right"] - C.CY))
+    assert (right[:C.WALL_ROW0 + drop] == right[0, 0]).all() and C.FIRST_FLOOR_ROW["right"] == math.floor(CY_LENS["right"]) + 1
+    assert cam.floor_end(x, y, 0.0, "right")[320] == pytest.approx(CY_LENS["right"] + C.FY * C.CAM_HEIGHT / 3.0,
+                                                                   abs=0.05)
     # along the paper track the floor meets the walls ~10 % down the 224x224 crop, as in the
     # real frames (docs/REFERENCE.md: 10-15 %)
     t = cam.track
@@ -124,13 +144,28 @@ def test_bumper_only_in_the_left_lens_at_the_bottom_right():
 
 
 # --- colour and lighting ----------------------------------------------------------------------
-def test_red_tape_stays_in_the_detector_range_at_every_corner_of_the_lighting_box():
-    red = np.array([[RED_BGR]], np.uint8)
+def test_tape_colours_follow_the_real_distribution_per_lens():
+    """The tape's per-texel colours: the real per-lens HSV means, and about the real share inside
+    the authors' window (left ≈ 0.71, right ≈ 0.46), under constant lighting and on average over
+    the corners of the lighting box (never all of it, never none of it at the box's centre)."""
+    noise = np.random.default_rng(0).standard_normal((4000, 3)).astype(np.float32)
     lo_cast, hi_cast = VARIED["cast"]
-    for b, c, g, cb, cg, cr in itertools.product(VARIED["brightness"], VARIED["contrast"], VARIED["gamma"],
-                                                 *[(1 + lo_cast, 1 + hi_cast)] * 3):
-        light = Lighting(brightness=b, contrast=c, gamma=g, cast=(cb, cg, cr))
-        assert red_mask(light.apply(red))[0, 0] == 255, (b, c, g, cb, cg, cr)
+    for lens in ("left", "right"):
+        look = CALIBRATION.look[lens]
+        bgr = tape_colours(noise, look)[None]
+        hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)[0].astype(float)
+        hue = np.where(hsv[:, 0] < 90, hsv[:, 0] + 180, hsv[:, 0])
+        assert hue.mean() == pytest.approx(look.tape_hue, abs=0.5)
+        assert hsv[:, 1].mean() == pytest.approx(look.tape_sat, abs=2) and hsv[:, 2].mean() == pytest.approx(
+            look.tape_val, abs=2)
+        assert in_tape_window(hsv).mean() == pytest.approx(look.tape_share_in_window, abs=0.08)
+        shares = []
+        for b, c, g, cb, cg, cr in itertools.product(VARIED["brightness"], VARIED["contrast"], VARIED["gamma"],
+                                                     *[(1 + lo_cast, 1 + hi_cast)] * 3):
+            light = Lighting(brightness=b, contrast=c, gamma=g, cast=(cb, cg, cr))
+            shares.append(in_tape_window(cv2.cvtColor(light.apply(bgr), cv2.COLOR_BGR2HSV)).mean())
+        assert max(shares) < 0.95 and np.mean(shares) == pytest.approx(look.tape_share_in_window, abs=0.15)
+    assert CALIBRATION.look["right"].tape_share_in_window < CALIBRATION.look["left"].tape_share_in_window
 
 
 @pytest.mark.parametrize("lighting", ["constant", "varied"])
@@ -144,10 +179,11 @@ def test_rendered_red_line_falls_in_the_detector_range(lighting):
         frame = cam.render(x - CAM_X * math.cos(h), y - CAM_X * math.sin(h), h, "left", light, rng)
         roi = frame[R0:R1]
         (red, tape), hits = reddish(roi), red_mask(roi) > 0
-        assert tape.sum() > 1500
-        # constant light: all of the tape's body; varied: glare spots and their halos wash out a
-        # little of it (S just under 60), as the ceiling lights do on the real floor
-        assert (hits & tape).sum() / tape.sum() > (0.99 if lighting == "constant" else 0.95)
+        assert tape.sum() > (1500 if lighting == "constant" else 1000)  # dim lightings: less of it is reddish
+        # the patchy tape: about the real share of its body passes the detector (real left lens
+        # ≈ 0.71 of the core); the varied lighting's tone moves it either way
+        share = (hits & tape).sum() / tape.sum()
+        assert (0.55 < share < 0.9) if lighting == "constant" else (0.1 < share < 0.98)
         near = cv2.dilate(red.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
         assert (hits & ~near).sum() < 0.01 * tape.sum()  # nothing but the tape looks like it
 
@@ -159,8 +195,8 @@ def test_lighting_is_seeded_strong_and_switchable(straight):
     assert a == b and a != Lighting.sample(config.make_rng(6, "l"))
     means = [cam.render(*pose, "left", Lighting.sample(config.make_rng(k, "l"))).mean() for k in range(8)]
     assert np.std(means) > 6  # the varied lighting matters
-    const = cam.render(*pose, "left")
-    assert np.array_equal(const, cam.render(*pose, "left", Lighting.constant()))
+    const = cam.render(*pose, "left", rng=config.make_rng(2, "n"))
+    assert np.array_equal(const, cam.render(*pose, "left", Lighting.constant(), config.make_rng(2, "n")))
 
 
 def test_glare_is_a_mirror_image_of_world_fixed_lights(straight):

@@ -12,12 +12,12 @@ import signal
 import sys
 import threading
 
-from lib.cli import bench, dagger, data, drive, evaluate, record, train
+from lib.cli import bench, calibrate, dagger, data, drive, evaluate, record, train
 from lib.errors import RacecarError
 
-COMMAND_MODULES = (data, drive, record, train, dagger, evaluate, bench)
+COMMAND_MODULES = (data, drive, record, train, dagger, evaluate, bench, calibrate)
 """Modules that register sub-commands, in the order of ``--help``: info and import-real, drive,
-record-sets, train, dagger, evaluate, bench."""
+record-sets, train, dagger, evaluate, bench, calibrate."""
 
 
 class OneLineParser(argparse.ArgumentParser):

@@ -1,32 +1,36 @@
 """The ZED-like stereo camera: the floor texture warped into 640x360 views, with lighting.
 
-Geometry (a pinhole per lens, chosen to match the authors' real frames):
+Geometry (a pinhole per lens, from the calibration ``lib/sim/calibration.json`` fitted on the
+authors' two training folders, :mod:`lib.sim.calib`; ``StereoCamera(geometry=...)`` overrides it):
 
-- intrinsics ``FX = FY = 350`` px, ``CX = 320``, ``CY = 180`` at 640x360 (the ZED's ≈ 700 px at
-  1280x720 halved, ≈ 85° horizontal field of view). Check: on a straight the real right lens
-  shows the red line ≈ 95 px left of the left lens at the bottom row, as fx·0.12 m / 0.44 m
-  predicts for a lens 0.22 m high;
-- ``CAM_HEIGHT = 0.22`` m, ``CAM_PITCH = 0`` (level): the vanishing point of a straight sits at
-  row ≈ 184 of the real frames, so the horizon is the crop's top row (180). The real lane
-  (≈ 1 m between the border lines) and tape (≈ 5 cm) widths in the image fix the height;
+- ``CAM_HEIGHT`` ≈ 0.234 m (the stereo fit of the red tape, the ZED baseline as scale anchor);
+- focal length ``FX = FY = 350`` px, ``CX = 320`` at 640x360: a prior (the ZED's ≈ 700 px at
+  1280x720 halved, ≈ 85° horizontal field of view); floor lines cannot identify it;
+- the left lens level (principal point row ``CY`` = 180: its horizon is the crop's top row,
+  as the real border lines' vanishing points say); the right lens's horizon ≈ 20.7 px lower
+  (``CY_LENS["right"]``, the difference of the real lenses' border vanishing rows), so the right
+  view shows more wall, as the real right frames do. ``CAM_PITCH`` (common) is 0;
 - mounted ``CAM_X = 0.28`` m ahead of the rear axle, the lenses ``ZED_BASELINE / 2`` = 0.06 m
   left and right of the car's centre line (``LENS_Y``);
-- the car's black bumper tube shows at the bottom of the left lens's view, right of centre,
-  traced from the real left frames (the real right frames do not show it).
+- the car's black bumper tube at the bottom of the left lens's view (lib.sim.bumper).
+
+Appearance per lens from the calibration (:mod:`lib.sim.calib`): the floor texture's red tape
+is painted per lens from that lens's real tape HSV distribution (patchy, ≈ 8 cm patches); the
+right lens's floor gets its real white balance (gains = right / left real floor BGR: darker,
+a faint green cast). Both lenses' textures are baked once per lighting with its tone curve.
 
 The room: the floor texture (lib.sim.texture) ends ≈ 1.2 m beyond the lanes, where walls with
 furniture at their foot stand; the floor meets them 10-25 % down the 224x224 crop, as in the
-real frames, and the glossy floor mirrors their foot.
+real frames, and the glossy floor mirrors their foot (the walls' drawing assumes a level camera).
 
 ``render`` fills the rows above the horizon with the plain upper wall, warps only the rows
 below it (``cv2.warpPerspective`` with the inverse homography, ``INTER_LINEAR``, from a texture
 pyramid: far rows read coarser levels so they do not shimmer), draws the walls' low band and
-its mirror image (``cv2.remap``), darkens the far floor a little, adds ceiling-light
-reflections, the bumper and sensor noise. Tone, colour cast and soft shadows of a
-:class:`Lighting` are baked into a copy of the textures once per lighting (≈ 0.1-0.2 s), so a
-frame costs a few small warps and saturating adds: ≈ 0.8 ms per lens under constant lighting
-and ≈ 1.0 ms under varied lighting, on one core (cv2.setNumThreads(1)) of the shared 2-core
-machine while other jobs ran.
+its mirror image (``cv2.remap``), darkens the far floor a little, adds the floor's reflections
+of the room's lights and windows, the bumper, the motion blur of ``speed`` (a vertical box blur
+of the lower rows over ``EXPOSURE_S``) and sensor noise. :func:`jpeg_roundtrip` gives the
+recorder's JPEG artefacts (quality from the calibration); ``render`` does not apply it, since
+the authors' controller saw the live frames and only the recorded files were JPEG.
 """
 from __future__ import annotations
 
@@ -38,31 +42,44 @@ import numpy as np
 
 from lib import config
 from lib.sim.lighting import VARIED, Lighting  # noqa: F401 - re-exported (lib.sim.camera.Lighting)
+from lib.sim.bumper import BUMPER_BGR, BUMPER_THICK, BUMPER_TOP, bumper_colour, bumper_patch  # noqa: F401
+from lib.sim.calib import CameraGeometry, lens_gains, load_calibration
 from lib.sim.lighting import GLARE_CLASSES, GLARE_RANGE, glare_sprites, soft_shadows
-from lib.sim.texture import FLOOR_BGR, floor_texture
+from lib.sim.texture import FLOOR_BGR, floor_texture, paint_tape
 from lib.sim.track import load_track
 
 W, H = config.FRAME_W, config.FRAME_H
-FX = 350.0
-"""Focal length, px (horizontal)."""
-FY = 350.0
+CALIBRATION = load_calibration()
+"""The renderer's calibration (lib/sim/calibration.json)."""
+GEOMETRY: CameraGeometry = CALIBRATION.geometry
+"""The default camera geometry."""
+FX = GEOMETRY.fx
+"""Focal length, px (horizontal): a prior, not identifiable from the real frames."""
+FY = GEOMETRY.fy
 """Focal length, px (vertical)."""
-CX = 320.0
+CX = GEOMETRY.cx
 """Principal point column, px."""
-CY = 180.0
-"""Principal point row, px."""
-CAM_HEIGHT = 0.22
-"""Height of the lenses above the floor, m."""
-CAM_PITCH = 0.0
-"""Downward pitch of the optical axis, rad (the walls' drawing assumes a level camera)."""
+CY = GEOMETRY.cy_left
+"""Principal point row of the left lens, px (level)."""
+CAM_HEIGHT = GEOMETRY.height
+"""Height of the lenses above the floor, m (fitted)."""
+CAM_PITCH = GEOMETRY.pitch
+"""Downward pitch of the optical axes, rad (the walls' drawing assumes a level camera)."""
 CAM_X = 0.28
 """Lens position ahead of the rear axle, m."""
 LENS_Y = {"left": config.ZED_BASELINE / 2, "right": -config.ZED_BASELINE / 2}
 """Lateral lens positions, m (+ = left of the car's centre line)."""
-HORIZON_ROW = CY - FY * math.tan(CAM_PITCH)
-"""Image row of the horizon, px."""
-FIRST_FLOOR_ROW = int(math.floor(HORIZON_ROW)) + 1
-"""First image row warped from the floor; the rows above show the wall."""
+CY_LENS = {lens: GEOMETRY.cy(lens) for lens in LENS_Y}
+"""Principal point row per lens, px."""
+HORIZON_ROW = {lens: GEOMETRY.horizon_row(lens) for lens in LENS_Y}
+"""Image row of the horizon per lens, px."""
+FIRST_FLOOR_ROW = {lens: int(math.floor(v)) + 1 for lens, v in HORIZON_ROW.items()}
+"""First image row warped from the floor per lens; the rows above show the wall."""
+EXPOSURE_S = 0.008
+"""Exposure time of the motion blur, s: a prior (the real blur, a 2.6 px FWHM offset in the fit,
+mixes focus, JPEG and motion)."""
+BLUR_BANDS = 4
+"""Row bands of the motion blur below the horizon (one box length each)."""
 MIP_ROWS = (252, 231, 216, 205)
 """First rows drawn from texture levels 0, 1, 2, 3 (5, 10, 20, 40 mm/px); the rows above use
 level 4 (80 mm/px): a pixel's floor footprint stays ≲ 3 texels, so the far floor does not
@@ -76,58 +93,71 @@ REFLECT_FADE = 0.1
 FAR_DARKEN = 14
 """Darkening of the far floor and walls, grey levels (0 within 0.9 m, all of it beyond 3 m):
 the real frames' floor is darker towards the horizon, where it mirrors the room."""
-BUMPER_BGR = (30, 30, 33)
-"""Colour of the bumper tube."""
-BUMPER_TOP = {"left": [
-    [(346, 361), (352, 356), (362, 354), (380, 353), (410, 351), (440, 349), (462, 347),
-     (476, 345), (486, 345), (496, 349), (510, 350), (540, 351), (552, 353), (558, 361)],
-    [(566, 361), (576, 357), (590, 354), (610, 352), (640, 350)]], "right": []}
-"""Top edge of the bumper tube(s) per lens, (col, row) px of the 640x360 frame (traced from the
-median of the real left frames)."""
-BUMPER_THICK = 10
-"""Thickness of the bumper tube, px."""
-
 
 _CONSTANT = Lighting.constant()
+
+
+def jpeg_roundtrip(frame: np.ndarray, quality: int | None = None) -> np.ndarray:
+    """``frame`` through a JPEG encode/decode at ``quality`` (default: the recorder's, from the
+    calibration: the real files' quantisation tables say ≈ 85)."""
+    q = CALIBRATION.jpeg_quality if quality is None else int(quality)
+    ok, buf = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, q])
+    return cv2.imdecode(buf, cv2.IMREAD_COLOR)
 
 
 class StereoCamera:
     """Renders the left and right ZED views of ``track`` from the car's rear-axle pose.
 
     ``seed`` picks the floor texture's details and the default noise stream; ``bumper=False``
-    leaves the car's bumper out. Per-lighting assets (tone, cast and shadows baked into the
-    textures, noise bank, glare sprites) are cached for the last two lightings.
+    leaves the car's bumper out; ``geometry`` (a :class:`~lib.sim.calib.CameraGeometry`,
+    default the calibration's) sets height, focal length, principal point rows and pitch.
+    Per-lighting assets (tone, cast and shadows baked into the textures, noise bank, glare
+    sprites) are cached for the last two lightings.
     """
 
-    def __init__(self, track="paper", seed: int = 0, bumper: bool = True):
+    def __init__(self, track="paper", seed: int = 0, bumper: bool = True, geometry: CameraGeometry | None = None):
         self.track = load_track(track)
         self.seed = seed
+        self.geometry = g = geometry or GEOMETRY
+        self.height, self.fx, self.fy, self.cx, self.pitch = g.height, g.fx, g.fy, g.cx, g.pitch
         self.texture = floor_texture(self.track, seed)
         self._rng = config.make_rng(seed, "camera-noise")
         self._baked: OrderedDict = OrderedDict()
-        self.r0 = FIRST_FLOOR_ROW
-        self._a_cols = (np.arange(W) - CX) / FX
-        # far-floor darkening per row (distance of the floor seen by each row)
-        b = (np.arange(H) - CY) / FY
-        with np.errstate(divide="ignore", invalid="ignore"):
-            dist = np.where(np.arange(H) >= self.r0, CAM_HEIGHT * (math.cos(CAM_PITCH) - b * math.sin(CAM_PITCH))
-                            / (math.sin(CAM_PITCH) + b * math.cos(CAM_PITCH)), np.inf)
-        dark = np.round(FAR_DARKEN * np.clip((dist - 0.9) / 2.1, 0, 1)).astype(np.uint8)
-        self._far_stop = int(np.nonzero(dark)[0].max()) + 1  # rows below see the floor within 0.9 m
-        self._far = np.ascontiguousarray(np.broadcast_to(dark[self.r0:self._far_stop, None, None],
-                                                         (self._far_stop - self.r0, W, 3)))
+        self._a_cols = (np.arange(W) - self.cx) / self.fx
+        self._view = {lens: self._lens_view(lens) for lens in LENS_Y}
+        self.r0 = self._view["left"]["r0"]
         self._last = (None, None)  # the last lighting and its assets
-        self._bumper = {lens: self._bumper_patch(lens) if bumper else None for lens in LENS_Y}
-        # rows of the frame drawn from each pyramid level, with the level's pixel scaling and the
-        # shift from the first floor row to the band's first row
-        cuts = [self.r0] + [max(self.r0, min(H, r)) for r in MIP_ROWS[::-1]] + [H]
-        self._bands = []
+        self._bumper = {lens: bumper_patch(lens) if bumper else None for lens in LENS_Y}
+        self._lens_tex = {"left": self.texture.image}
+
+    def _lens_view(self, lens: str) -> dict:
+        """Per-lens rendering constants: first floor row, far darkening, pyramid bands, blur bands."""
+        g, cy = self.geometry, self.geometry.cy(lens)
+        r0 = int(math.floor(g.horizon_row(lens))) + 1
+        cp, sp = math.cos(self.pitch), math.sin(self.pitch)
+        b = (np.arange(H) - cy) / self.fy
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dist = np.where(np.arange(H) >= r0, self.height * (cp - b * sp) / (sp + b * cp), np.inf)
+        dark = np.round(FAR_DARKEN * np.clip((dist - 0.9) / 2.1, 0, 1)).astype(np.uint8)
+        far_stop = int(np.nonzero(dark)[0].max()) + 1 if dark.any() else r0  # rows below: within 0.9 m
+        far = np.ascontiguousarray(np.broadcast_to(dark[r0:far_stop, None, None], (max(0, far_stop - r0), W, 3)))
+        # rows of the frame drawn from each pyramid level (the level cuts move with the horizon),
+        # with the level's pixel scaling and the shift from the first floor row to the band's row
+        shift = g.horizon_row(lens) - CY
+        cuts = [r0] + [max(r0, min(H, int(round(r + shift)))) for r in MIP_ROWS[::-1]] + [H]
+        bands = []
         for (a, b_), level in zip(zip(cuts[:-1], cuts[1:]), range(len(MIP_ROWS), -1, -1)):
             if b_ > a:
                 k = 0.5 ** level
                 S = np.array([[k, 0, 0.5 * k - 0.5], [0, k, 0.5 * k - 0.5], [0, 0, 1]])
-                T = np.array([[1, 0, 0], [0, 1, a - self.r0], [0, 0, 1.0]])
-                self._bands.append((a, b_, level, S, T))
+                T = np.array([[1, 0, 0], [0, 1, a - r0], [0, 0, 1.0]])
+                bands.append((a, b_, level, S, T))
+        # motion blur bands: image speed of a floor row at 1 m/s, v' = (v - cy)^2 / (fy h) px/s
+        edges = np.linspace(max(r0, int(cy + 0.35 * (H - cy))), H, BLUR_BANDS + 1).astype(int)
+        mid = 0.5 * (edges[:-1] + edges[1:]) - cy
+        blur = [(int(a), int(b_), float(m * m / (self.fy * self.height))) for a, b_, m in zip(edges[:-1], edges[1:], mid)]
+        return {"cy": cy, "r0": r0, "far": far, "far_stop": far_stop, "bands": bands, "blur": blur,
+                "wall_row0": int(round(WALL_ROW0 + cy - CY))}
 
     # --- geometry -------------------------------------------------------------------------
     @staticmethod
@@ -137,10 +167,9 @@ class StereoCamera:
         c, s = math.cos(yaw), math.sin(yaw)
         return x + c * CAM_X - s * ly, y + s * CAM_X + c * ly
 
-    @staticmethod
-    def _axes(yaw: float):
+    def _axes(self, yaw: float):
         """Camera forward, right and image-down axes in world coordinates, each (3,)."""
-        c, s, cp, sp = math.cos(yaw), math.sin(yaw), math.cos(CAM_PITCH), math.sin(CAM_PITCH)
+        c, s, cp, sp = math.cos(yaw), math.sin(yaw), math.cos(self.pitch), math.sin(self.pitch)
         return (np.array([c * cp, s * cp, -sp]), np.array([s, -c, 0.0]), np.array([-c * sp, -s * sp, -cp]))
 
     def project(self, X, Y, Z, x: float, y: float, yaw: float, lens: str = "left"):
@@ -148,28 +177,28 @@ class StereoCamera:
         cx_, cy_ = self.lens_pose(x, y, yaw, lens)
         f, r, d = self._axes(yaw)
         X, Y, Z = np.broadcast_arrays(np.asarray(X, float), np.asarray(Y, float), np.asarray(Z, float))
-        V = np.stack([X - cx_, Y - cy_, Z - CAM_HEIGHT], axis=-1)
+        V = np.stack([X - cx_, Y - cy_, Z - self.height], axis=-1)
         z = V @ f
-        return CX + FX * (V @ r) / z, CY + FY * (V @ d) / z, z
+        return self.cx + self.fx * (V @ r) / z, self._view[lens]["cy"] + self.fy * (V @ d) / z, z
 
     def homography(self, x: float, y: float, yaw: float, lens: str = "left", row0: int | None = None) -> np.ndarray:
         """3x3 map from image pixels (u, v − row0, 1) to floor-texture pixels (col, row, 1)
-        (for ``cv2.WARP_INVERSE_MAP``); ``row0`` defaults to the first floor row.
+        (for ``cv2.WARP_INVERSE_MAP``); ``row0`` defaults to the lens's first floor row.
 
-        A pixel's ray is D = f + a r + b d (a = (u − CX)/FX, b = (v − CY)/FY, f, r, d the camera
+        A pixel's ray is D = f + a r + b d (a = (u − cx)/fx, b = (v − cy)/fy, f, r, d the camera
         axes); it meets the floor at lens + h D / w with w = −D_z = sin(pitch) + b cos(pitch).
         """
-        row0 = self.r0 if row0 is None else row0
+        view = self._view[lens]
+        row0 = view["r0"] if row0 is None else row0
         px, py = self.lens_pose(x, y, yaw, lens)
-        c, s, cp, sp = math.cos(yaw), math.sin(yaw), math.cos(CAM_PITCH), math.sin(CAM_PITCH)
-        a = np.array([1 / FX, 0.0, -CX / FX])
-        b = np.array([0.0, 1 / FY, (row0 - CY) / FY])
+        c, s, cp, sp = math.cos(yaw), math.sin(yaw), math.cos(self.pitch), math.sin(self.pitch)
+        a = np.array([1 / self.fx, 0.0, -self.cx / self.fx])
+        b = np.array([0.0, 1 / self.fy, (row0 - view["cy"]) / self.fy])
         w = sp * np.array([0.0, 0.0, 1.0]) + cp * b
         dx = c * cp * np.array([0.0, 0.0, 1.0]) + s * a - c * sp * b   # D_x, D_y over (u, v', 1)
         dy = s * cp * np.array([0.0, 0.0, 1.0]) - c * a - s * sp * b
-        tex = self.texture
-        return np.stack([((px - tex.x0) * w + CAM_HEIGHT * dx) / tex.res,
-                         ((tex.y1 - py) * w - CAM_HEIGHT * dy) / tex.res, w])
+        tex, h = self.texture, self.height
+        return np.stack([((px - tex.x0) * w + h * dx) / tex.res, ((tex.y1 - py) * w - h * dy) / tex.res, w])
 
     def wall_hits(self, x: float, y: float, yaw: float, lens: str = "left"):
         """Per image column, where its ray meets the room's walls -> (forward distance t (W,) m,
@@ -193,30 +222,36 @@ class StereoCamera:
     def floor_end(self, x: float, y: float, yaw: float, lens: str = "left") -> np.ndarray:
         """Per image column, the row (float px) where the floor meets the walls, (W,)."""
         hits = self.wall_hits(x, y, yaw, lens)
-        return np.full(W, HORIZON_ROW) if hits is None else CY + FY * CAM_HEIGHT / hits[0]
+        cy = self._view[lens]["cy"]
+        return np.full(W, self.geometry.horizon_row(lens)) if hits is None else cy + self.fy * self.height / hits[0]
 
     # --- rendering ------------------------------------------------------------------------
-    def render(self, x: float, y: float, yaw: float, lens: str = "left",
-               lighting: Lighting | None = None, rng: np.random.Generator | None = None) -> np.ndarray:
+    def render(self, x: float, y: float, yaw: float, lens: str = "left", lighting: Lighting | None = None,
+               rng: np.random.Generator | None = None, speed: float = 0.0) -> np.ndarray:
         """The ``lens`` view from rear-axle pose (x, y m, yaw rad) -> (360, 640, 3) uint8 BGR.
 
-        ``rng`` drives the sensor noise of this frame (default: the camera's own seeded stream).
+        ``rng`` drives the sensor noise of this frame (default: the camera's own seeded stream);
+        ``speed`` (m/s) the motion blur of the lower rows (0: none).
         """
         if lens not in LENS_Y:
             raise ValueError(f"lens must be 'left' or 'right', not {lens!r}")
         lighting = lighting or _CONSTANT
         assets = self._lit(lighting)
+        view = self._view[lens]
+        r0, fs = view["r0"], view["far_stop"]
         frame = np.empty((H, W, 3), np.uint8)
-        np.copyto(frame[:self.r0], assets["wall_block"])  # the plain wall, already darkened
+        np.copyto(frame[:r0], assets["wall_block"][:r0])  # the plain wall, already darkened
         M = self.homography(x, y, yaw, lens)
-        for a, b, level, S, T in self._bands:
-            cv2.warpPerspective(assets["pyramid"][level], S @ M @ T, (W, b - a), dst=frame[a:b],
+        pyramid = self._pyramid(assets, lens)
+        for a, b, level, S, T in view["bands"]:
+            cv2.warpPerspective(pyramid[level], S @ M @ T, (W, b - a), dst=frame[a:b],
                                 flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                                 borderMode=cv2.BORDER_CONSTANT, borderValue=assets["wall"])
         hits = self.wall_hits(x, y, yaw, lens)
         if hits is not None:
-            self._walls(frame, *hits, assets)
-        cv2.subtract(frame[self.r0:self._far_stop], self._far, dst=frame[self.r0:self._far_stop])
+            self._walls(frame, *hits, assets, view)
+        if fs > r0:
+            cv2.subtract(frame[r0:fs], view["far"], dst=frame[r0:fs])
         if assets["glare"] is not None:
             self._glare(frame, x, y, yaw, lens, lighting, assets["glare"])
         patch = self._bumper[lens]
@@ -224,6 +259,12 @@ class StereoCamera:
             r, c, m = patch
             roi = frame[r, c]
             cv2.blendLinear(roi, assets["bumper"][lens], 1.0 - m, m, dst=roi)
+        if speed > 0:
+            for a, b, rate in view["blur"]:
+                ky = int(round(rate * speed * EXPOSURE_S))
+                kx = int(round(rate * speed * EXPOSURE_S * 0.25 * W / max(b - view["cy"], 1.0)))
+                if ky >= 2 or kx >= 2:
+                    cv2.blur(frame[a:b], (max(1, kx), max(1, ky)), dst=frame[a:b])
         if assets["noise"] is not None:
             k, bank = assets["noise"]
             dy, dx = (int(v) for v in (rng or self._rng).integers(0, 32, 2))
@@ -232,37 +273,39 @@ class StereoCamera:
         return frame
 
     def render_stereo(self, x: float, y: float, yaw: float, lighting: Lighting | None = None,
-                      rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
+                      rng: np.random.Generator | None = None, speed: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Both views (left, right) from one pose, each (360, 640, 3) uint8."""
-        return (self.render(x, y, yaw, "left", lighting, rng),
-                self.render(x, y, yaw, "right", lighting, rng))
+        return (self.render(x, y, yaw, "left", lighting, rng, speed),
+                self.render(x, y, yaw, "right", lighting, rng, speed))
 
     # --- parts ----------------------------------------------------------------------------
-    def _walls(self, frame: np.ndarray, t: np.ndarray, p: np.ndarray, assets: dict) -> None:
-        """The walls' low band (rows WALL_ROW0 .. where the floor ends) and its mirror image in
-        the floor below, from the unrolled wall texture (per column: distance t, position p)."""
+    def _walls(self, frame: np.ndarray, t: np.ndarray, p: np.ndarray, assets: dict, view: dict) -> None:
+        """The walls' low band (rows from the lens's wall_row0 to where the floor ends) and its
+        mirror image in the floor below, from the unrolled wall texture (per column: distance
+        t, position p)."""
         res, top = self.texture.res_walls, self.texture.wall_top
+        cy, r0, row0, h, fy = view["cy"], view["r0"], view["wall_row0"], self.height, self.fy
         t_min = float(t.min())
         tr = (t / res).astype(np.float32)[None, :]
         px = (p / res - 0.5).astype(np.float32)[None, :]
-        r1 = min(H, max(self.r0, int(math.ceil(CY + FY * CAM_HEIGHT / t_min)) + 2))
-        if WALL_ROW0 < self.r0:
-            b = (np.arange(WALL_ROW0, r1, dtype=np.float32)[:, None] - CY) / FY
-            map_y = ((top - CAM_HEIGHT) / res - 0.5) + b * tr  # the wall at height h - b t
+        r1 = min(H, max(r0, int(math.ceil(cy + fy * h / t_min)) + 2))
+        if row0 < r0:
+            b = (np.arange(row0, r1, dtype=np.float32)[:, None] - cy) / fy
+            map_y = ((top - h) / res - 0.5) + b * tr  # the wall at height h - b t
             # nearest texel: the wall texture is smooth, and this is 4x faster than bilinear
             band = cv2.remap(assets["walls"], np.repeat(px, len(b), axis=0), map_y, cv2.INTER_NEAREST,
                              borderMode=cv2.BORDER_REPLICATE)
-            cv2.subtract(band[:self.r0 - WALL_ROW0], (FAR_DARKEN,) * 3 + (0,), dst=frame[WALL_ROW0:self.r0])
-            if r1 > self.r0:  # below it, wall only where the floor has ended
-                below = (np.arange(self.r0, r1)[:, None] < (CY + FY * CAM_HEIGHT / t)[None, :]).view(np.uint8)
-                cv2.copyTo(band[self.r0 - WALL_ROW0:], below, frame[self.r0:r1])
-        # the mirror image: height z below the floor shows at row CY + FY (h + z) / t; it is
+            cv2.subtract(band[:r0 - row0], (FAR_DARKEN,) * 3 + (0,), dst=frame[row0:r0])
+            if r1 > r0:  # below it, wall only where the floor has ended
+                below = (np.arange(r0, r1)[:, None] < (cy + fy * h / t)[None, :]).view(np.uint8)
+                cv2.copyTo(band[r0 - row0:], below, frame[r0:r1])
+        # the mirror image: height z below the floor shows at row cy + fy (h + z) / t; it is
         # blurred, so it is drawn at a quarter of the width and half the height, then stretched
-        ra = max(self.r0, int(CY + FY * CAM_HEIGHT / float(t.max())))
-        rb = min(H, int(math.ceil(CY + FY * (CAM_HEIGHT + 2.5 * REFLECT_FADE) / t_min)))
+        ra = max(r0, int(cy + fy * h / float(t.max())))
+        rb = min(H, int(math.ceil(cy + fy * (h + 2.5 * REFLECT_FADE) / t_min)))
         if rb > ra + 2:
-            b = (np.arange(ra, rb, 2, dtype=np.float32)[:, None] + 0.5 - CY) / FY
-            map_y = ((top + CAM_HEIGHT) / res - 0.5) - b * tr[:, ::4]
+            b = (np.arange(ra, rb, 2, dtype=np.float32)[:, None] + 0.5 - cy) / fy
+            map_y = ((top + h) / res - 0.5) - b * tr[:, ::4]
             map_x = np.repeat(px[:, ::4], len(b), axis=0)
             m = cv2.remap(assets["mirror"], map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                           borderValue=(128, 128, 128))
@@ -271,7 +314,8 @@ class StereoCamera:
 
     def _glare(self, frame: np.ndarray, x: float, y: float, yaw: float, lens: str, L: Lighting,
                glare) -> None:
-        """Add the floor's mirror images of the ceiling lights near the lens (a world-fixed lattice)."""
+        """Add the floor's mirror images of the room's lights and windows near the lens (a
+        world-fixed lattice)."""
         sprites, (I, J) = glare
         px, py = self.lens_pose(x, y, yaw, lens)
         sp, (ox, oy) = L.glare_spacing, L.glare_offset
@@ -281,13 +325,15 @@ class StereoCamera:
         rx, ry = ox + sp * (i * ca - j * sa) - px, oy + sp * (i * sa + j * ca) - py
         d2 = rx * rx + ry * ry
         keep = (d2 > GLARE_RANGE[0] ** 2) & (d2 < GLARE_RANGE[1] ** 2)
-        rx, ry, dz = rx[keep], ry[keep], -L.ceiling - CAM_HEIGHT  # to the light's mirror image
+        rx, ry, dz = rx[keep], ry[keep], -L.ceiling - self.height  # to the light's mirror image
         f, r, d = self._axes(yaw)
         z = rx * f[0] + ry * f[1] + dz * f[2]
+        view = self._view[lens]
         with np.errstate(divide="ignore", invalid="ignore"):
-            u = CX + FX * (rx * r[0] + ry * r[1]) / z
-            v = CY + FY * (rx * d[0] + ry * d[1] + dz * d[2]) / z
-        vis = (z > 1.0) & (u > -30) & (u < W + 30) & (v > self.r0) & (v < H + 5)
+            u = self.cx + self.fx * (rx * r[0] + ry * r[1]) / z
+            v = view["cy"] + self.fy * (rx * d[0] + ry * d[1] + dz * d[2]) / z
+        r0 = view["r0"]
+        vis = (z > 1.0) & (u > -60) & (u < W + 60) & (v > r0) & (v < H + 10)
         if not vis.any():
             return
         lo, hi = math.log(GLARE_RANGE[0]), math.log(GLARE_RANGE[1])
@@ -295,44 +341,36 @@ class StereoCamera:
         for uu, vv, kk in zip(np.round(u[vis]).astype(int).tolist(), np.round(v[vis]).astype(int).tolist(),
                               cls.tolist()):
             spr, (oyy, oxx) = sprites[kk]
-            r0, c0 = vv - oyy, uu - oxx
-            a0, b0 = max(r0, self.r0), max(c0, 0)
-            a1, b1 = min(r0 + spr.shape[0], H), min(c0 + spr.shape[1], W)
+            rr, c0 = vv - oyy, uu - oxx
+            a0, b0 = max(rr, r0), max(c0, 0)
+            a1, b1 = min(rr + spr.shape[0], H), min(c0 + spr.shape[1], W)
             if a0 < a1 and b0 < b1:
                 dst = frame[a0:a1, b0:b1]
-                cv2.add(dst, spr[a0 - r0:a1 - r0, b0 - c0:b1 - c0], dst=dst)
+                cv2.add(dst, spr[a0 - rr:a1 - rr, b0 - c0:b1 - c0], dst=dst)
 
-    @staticmethod
-    def _bumper_patch(lens: str):
-        """(rows, cols, weight (h, w) float32) of the bumper region of ``lens``, or None."""
-        tubes = BUMPER_TOP[lens]
-        if not tubes:
-            return None
-        mask = np.zeros((H + 8, W), np.uint8)
-        for top in tubes:
-            top = np.asarray(top, np.int32)
-            cv2.fillPoly(mask, [np.vstack([top, (top + [0, BUMPER_THICK])[::-1]])], 255, cv2.LINE_AA)
-        mask = mask[:H]
-        ys, xs = np.nonzero(mask)
-        r, c = slice(int(ys.min()), H), slice(int(xs.min()), W)
-        return r, c, mask[r, c].astype(np.float32) / 255.0
-
-    def _bumper_colour(self, lens: str) -> np.ndarray | None:
-        """The bumper's unlit colour image over its patch: dark tube, a dull highlight on top."""
-        patch = self._bumper[lens]
-        if patch is None:
-            return None
-        r, c, m = patch
-        colour = np.empty(m.shape + (3,), np.uint8)
-        colour[:] = BUMPER_BGR
-        for top in BUMPER_TOP[lens]:
-            pts = np.asarray(top, np.int32) - [c.start, r.start - 2]
-            cv2.polylines(colour, [pts], False, tuple(v + 30 for v in BUMPER_BGR), 2, cv2.LINE_AA)
-        return colour
+    def _pyramid(self, assets: dict, lens: str) -> list:
+        """The lit texture pyramid of ``lens`` under ``assets``'s lighting (built on first use)."""
+        pyr = assets["pyramid"]
+        if lens not in pyr:
+            if lens not in self._lens_tex:   # the lens's tape colours and white balance, once
+                self._lens_tex[lens] = paint_tape(self.texture, CALIBRATION.look[lens], lens_gains(lens))
+            img = self._lens_tex[lens]
+            L = assets["lighting"]
+            if L.shadows > 0:
+                shade = soft_shadows(self.texture, L.shadows, L.shadow_seed)
+                img = np.stack([img[..., ch] * shade for ch in range(3)], axis=2).astype(np.uint8)
+            if L != _CONSTANT:
+                img = cv2.LUT(img, assets["lut"])
+            levels = [img]
+            for _ in MIP_ROWS:
+                levels.append(cv2.resize(levels[-1], None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA))
+            pyr[lens] = levels
+        return pyr[lens]
 
     def _lit(self, lighting: Lighting) -> dict:
-        """Per-lighting assets: the lit texture pyramid, walls and their mirror image, the wall
-        colour, bumper colours, a noise bank and glare sprites (cached, last two lightings)."""
+        """Per-lighting assets: the lit texture pyramids (per lens, on first use), walls and their
+        mirror image, the wall colour, bumper colours, a noise bank and glare sprites (cached,
+        last two lightings)."""
         if lighting is self._last[0]:
             return self._last[1]
         if lighting in self._baked:
@@ -340,20 +378,9 @@ class StereoCamera:
             self._last = (lighting, self._baked[lighting])
             return self._last[1]
         lut = lighting.lut()
-        identity = lighting == _CONSTANT
-        img = self.texture.image
-        if lighting.shadows > 0:
-            shade = soft_shadows(self.texture, lighting.shadows, lighting.shadow_seed)
-            img = np.empty_like(img)
-            for ch in range(3):
-                img[..., ch] = self.texture.image[..., ch] * shade
-        if not identity:
-            img = cv2.LUT(img, lut)
-        pyramid = [img]
-        for _ in MIP_ROWS:
-            pyramid.append(cv2.resize(pyramid[-1], None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA))
+        identity = (lut[0] == np.arange(256)[:, None]).all()
         wall = tuple(int(v) for v in cv2.LUT(np.array([[self.texture.wall]], np.uint8), lut)[0, 0])
-        block = np.empty((self.r0, W, 3), np.uint8)
+        block = np.empty((max(v["r0"] for v in self._view.values()), W, 3), np.uint8)
         block[:] = tuple(max(0, v - FAR_DARKEN) for v in wall)
         walls = self.texture.walls if identity else cv2.LUT(self.texture.walls, lut)
         # the floor's mirror image of the walls: the signed difference to the lit floor (+128),
@@ -363,15 +390,15 @@ class StereoCamera:
         alpha = (REFLECT * np.exp(-np.maximum(z, 0) / REFLECT_FADE)).astype(np.float32)[:, None, None]
         floor = cv2.LUT(np.array([[FLOOR_BGR]], np.uint8), lut)[0, 0].astype(np.float32)
         diff = cv2.GaussianBlur((walls.astype(np.float32) - floor) * alpha, (0, 0), 2.0)
-        assets = {"pyramid": pyramid, "wall": wall, "wall_block": block, "walls": walls,
-                  "mirror": np.clip(np.round(diff) + 128, 0, 255).astype(np.uint8),
-                  "bumper": {lens: None if self._bumper[lens] is None else cv2.LUT(self._bumper_colour(lens), lut)
+        assets = {"lighting": lighting, "lut": lut, "pyramid": {}, "wall": wall, "wall_block": block,
+                  "walls": walls, "mirror": np.clip(np.round(diff) + 128, 0, 255).astype(np.uint8),
+                  "bumper": {lens: None if self._bumper[lens] is None else cv2.LUT(bumper_colour(self._bumper[lens], lens), lut)
                              for lens in LENS_Y},
                   "noise": None, "glare": None}
         if lighting.glare > 0:
             n = int(math.ceil(GLARE_RANGE[1] / lighting.glare_spacing))
             I, J = np.meshgrid(np.arange(-n, n + 1), np.arange(-n, n + 1))
-            assets["glare"] = (glare_sprites(lighting, FX, CAM_HEIGHT), (I.ravel(), J.ravel()))
+            assets["glare"] = (glare_sprites(lighting, self.fx, self.height), (I.ravel(), J.ravel()))
         if lighting.noise > 0:
             k = int(math.ceil(3 * lighting.noise))
             bank = config.make_rng(self.seed, "noise-bank", lighting.shadow_seed).normal(

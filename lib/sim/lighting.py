@@ -14,19 +14,55 @@ import numpy as np
 
 from lib import config
 
-LIGHT_SIZE = 0.6
-"""Side of a ceiling light panel, m (sets the size of its reflection)."""
-GLARE_RANGE = (9.0, 20.0)
-"""Distances of the ceiling lights whose floor reflections are drawn, m (nearer ones fall below
-the frame, farther ones are tiny)."""
+LIGHT_SIZE = (1.6, 2.0)
+"""Width and depth of a window or light panel whose floor reflection is drawn, m: few,
+large, elongated reflections (the real glare: 2-3 blobs in a third to a half of the frames, the
+largest ≈ 1000 crop px), not many small dots."""
+PANES = 3
+"""Panes per reflected window / light (their frames split one reflection into a few blobs)."""
+GLARE_RANGE = (6.0, 20.0)
+"""Distances of the lights whose floor reflections are drawn, m (nearer ones fall below the
+frame, farther ones are tiny)."""
 GLARE_CLASSES = 16
 """Pre-rendered reflection sprites per lighting (log-spaced distances over GLARE_RANGE)."""
-VARIED = {"brightness": (-30.0, 30.0), "contrast": (0.88, 1.15), "gamma": (0.8, 1.25),
-          "cast": (-0.02, 0.02), "glare": (90.0, 220.0), "glare_prob": 0.85,
-          "glare_spacing": (3.5, 6.0), "ceiling": (2.6, 3.4), "shadows": (0.15, 0.4),
+
+
+def _ranges(cal) -> dict:
+    """Lighting.sample's ranges from the real floor statistics (both lenses averaged):
+    brightness ± half the p5-p95 spread of the per-frame mean V; contrast the p25/p50 .. p75/p50
+    ratios of the within-frame V std. The rest are priors (see docs/DECISIONS.md)."""
+    sec = cal.get("lighting", {})
+    if not sec:
+        return {"brightness": (-23.0, 23.0), "contrast": (0.85, 1.2)}
+    lens = [sec[k] for k in ("left", "right")]
+    half = sum(s["per_frame_mean_val"]["p95"] - s["per_frame_mean_val"]["p5"] for s in lens) / 4
+    lo = sum(s["within_frame_std_val"]["p25"] / s["within_frame_std_val"]["p50"] for s in lens) / 2
+    hi = sum(s["within_frame_std_val"]["p75"] / s["within_frame_std_val"]["p50"] for s in lens) / 2
+    return {"brightness": (-round(half, 1), round(half, 1)), "contrast": (round(lo, 3), round(hi, 3))}
+
+
+def _calibration_doc() -> dict:
+    import json
+
+    from lib.sim.calib import PATH
+    try:
+        return json.loads(PATH.read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+VARIED = {**_ranges(_calibration_doc()), "gamma": (0.8, 1.25), "cast": (-0.02, 0.02), "glare": (120.0, 240.0),
+          "glare_prob": 1.0, "glare_spacing": (18.0, 26.0), "ceiling": (2.6, 3.4), "shadows": (0.1, 0.3),
           "noise": (0.8, 2.5)}
 """Ranges of :meth:`Lighting.sample` (uniform; gamma log-uniform; cast per channel, 1 + c).
-Chosen so the red tape stays inside the detector's HSV range at every corner of the box."""
+Brightness and contrast from the real frames (:func:`_ranges`); ``glare_prob`` 1: every real
+run shows the room's reflections, and the share of frames with one (0.34-0.44) comes from the
+spacing of the world-fixed lattice; gamma, cast, glare strength, shadows and noise are priors
+(the real frames' JPEG hides the sensor noise)."""
+MEDIAN = {"glare": 180.0, "glare_spacing": 22.0, "glare_angle": 0.35, "glare_offset": (3.0, 5.0), "ceiling": 3.0,
+          "noise": 1.6}
+"""The constant lighting: the median real conditions (identity tone; the floor texture carries
+the real median floor), the middle of the glare and noise ranges."""
 
 
 @dataclass(frozen=True)
@@ -56,8 +92,9 @@ class Lighting:
 
     @classmethod
     def constant(cls) -> "Lighting":
-        """The nominal lighting: identity tone, no glare, shadows or noise."""
-        return cls(name="constant")
+        """The median real lighting: identity tone, no shadows, the median glare and noise
+        (:data:`MEDIAN`)."""
+        return cls(**MEDIAN, name="constant")
 
     @classmethod
     def sample(cls, rng: np.random.Generator) -> "Lighting":
@@ -107,11 +144,12 @@ def glare_sprites(L: Lighting, fx: float, height: float) -> list:
     out = []
     for k in range(GLARE_CLASSES):
         z = math.exp(lo + (k + 0.5) / GLARE_CLASSES * (hi - lo))
-        hw = max(1.0, 0.5 * fx * LIGHT_SIZE / z)                                # half width, px
-        hh = max(0.7, hw * (L.ceiling + height) / math.hypot(z, L.ceiling + height))
+        hw = max(1.0, 0.5 * fx * LIGHT_SIZE[0] / z)                             # half width, px
+        hh = max(0.7, 0.5 * fx * LIGHT_SIZE[1] / z * (L.ceiling + height) / math.hypot(z, L.ceiling + height))
         ry, rx = int(math.ceil(3 * hh)), int(math.ceil(2 * hw))
         yy, xx = np.mgrid[-ry:ry + int(math.ceil(8 * hh)) + 1, -rx:rx + 1].astype(np.float32)
-        val = np.exp(-((xx / hw) ** 4 + (yy / hh) ** 4)) + 0.2 * np.exp(-((xx / hw) ** 2 + (yy / hh) ** 2) / 4)
+        panes = 1.0 - 0.7 * (np.abs(np.cos(np.pi * PANES * (xx / (2 * hw) + 0.5))) > 0.93)
+        val = np.exp(-((xx / hw) ** 4 + (yy / hh) ** 4)) * panes + 0.2 * np.exp(-((xx / hw) ** 2 + (yy / hh) ** 2) / 4)
         val += 0.12 * np.exp(-(xx / (0.6 * hw)) ** 2 - ((yy - 4 * hh) / (3.5 * hh)) ** 2) * (yy > 0)
         spr = np.clip(L.glare * val, 0, 255).astype(np.uint8)
         out.append((np.repeat(spr[..., None], 3, axis=2), (ry, rx)))

@@ -4,12 +4,15 @@ Rendered once per track (and seed) at ``TEXTURE_RES`` = 5 mm per pixel over the 
 plus ``MARGIN`` m of floor on every side; beyond that stand the walls (``WALL_BGR``, the
 camera's warp border colour). The ``paper`` track gives a 2264 x 1462 texture (≈ 10 MB; the
 camera keeps a pyramid of it, + 1/3, and one lit copy per lighting).
-Textures are cached in memory by (track geometry, seed). Colours are BGR uint8 chosen from the
-authors' real frames (../shared/racecar-real): the floor's median ≈ 137 grey, black tape ≈ 50,
-red tape HSV ≈ (175, 119, 124), inside the detector's range (hue 154-180, S ≥ 60) under every
-lighting of ``Lighting.sample``. The real tape is BGR ≈ (82, 81, 124), a pure, pale red of which
-only ≈ 60 % of the pixels pass the detector (the others have hue 0-6); the simulated tape is a
-touch more magenta so that nearly all of it does.
+Textures are cached in memory by (track geometry, seed). The floor's colour and contrast come
+from the calibration (lib/sim/calibration.json, :mod:`lib.sim.calib`): the tiles' mean is the
+left lens's real floor BGR, the broad sheen's std is set so that the rendered floor band's
+within-frame contrast matches the real one. The red centre tape is not painted into ``image``
+with one colour: the texture keeps its coverage (``tape_alpha``, drawn at the track's true
+``line_width``: the FWHM of the blurred, anti-aliased stroke) and a smooth random field
+(``tape_noise``, ≈ 8 cm patches); the camera paints it per lens from that lens's real tape HSV
+distribution (:func:`tape_colours`), so the tape is patchy and, like the real one, only partly
+inside the authors' HSV window. ``image`` holds the left lens's version.
 """
 from __future__ import annotations
 
@@ -21,6 +24,7 @@ import cv2
 import numpy as np
 
 from lib import config
+from lib.sim.calib import load_calibration
 
 TEXTURE_RES = 0.005
 """Texture resolution, m per pixel."""
@@ -31,14 +35,19 @@ TILE_SIZE = 0.6
 """Side of the square floor tiles, m."""
 TILE_ANGLE_DEG = 0.0
 """Angle of the tile grid to the world x axis, degrees (a grout line passes through the origin)."""
-FLOOR_BGR = (134, 138, 136)
-"""Mean colour of the tiles."""
+FLOOR_BGR = tuple(int(round(v)) for v in load_calibration().look["left"].floor_bgr)
+"""Mean colour of the tiles: the left lens's real floor band, BGR (calibration.json floor.left)."""
 TILE_JITTER = 2.0
 """Std of the per-tile brightness, grey levels."""
 MOTTLE = 3.0
 """Std of the marble mottling (10 cm scale), grey levels."""
 SHEEN = 9.0
-"""Std of the broad (≈ 1 m scale) brightness variation of the glossy floor, grey levels."""
+"""Std of the broad (≈ 1 m scale) brightness variation of the glossy floor, grey levels (unchanged)."""
+GLOSS = 26.0
+"""Std of the glossy floor's soft reflections of the room (≈ 0.15 x 0.45 m patches), grey levels.
+SHEEN and GLOSS are set so that the rendered floor band's within-frame V std and the spread of
+its per-frame mean come near the real ones (calibration.json floor: 24 / 30 and 13.6 grey levels,
+left / right lens); with SHEEN 9 and no GLOSS the sim had 6.8 and 5.5."""
 GRAIN = 2.0
 """Std of the per-pixel grain, grey levels."""
 GROUT_DARKEN = 30
@@ -46,7 +55,11 @@ GROUT_DARKEN = 30
 BLACK_BGR = (50, 50, 52)
 """Black border tape."""
 RED_BGR = (76, 66, 124)
-"""Red centre tape."""
+"""A nominal red of the centre tape (the per-pixel colours come from :func:`tape_colours`)."""
+TAPE_CELL = 16
+"""Correlation length of the tape's colour patches, texture px (16 px = 8 cm)."""
+TAPE_WHITE = 0.35
+"""Share of the tape colour's variance that is per texel (the rest is the smooth patches)."""
 WALL_BGR = (80, 82, 82)
 """Plain walls beyond the floor (the real frames' mix of cabinets and chairs averages ≈ 75-80)."""
 EDGE_FADE = 0.12
@@ -101,6 +114,10 @@ class FloorTexture:
     key: str
     walls: np.ndarray | None = None  # (WALL_TOP / WALL_RES, perimeter / WALL_RES, 3) uint8 BGR: the
     # room's walls unrolled counter-clockwise from the corner (xmin, ymin), row 0 = WALL_TOP high
+    tape_floor: np.ndarray | None = None  # (n, 3) uint8: the floor under the red tape's texels
+    tape_idx: tuple | None = None    # (rows, cols) int32 of the texels the red tape covers
+    tape_alpha: np.ndarray | None = None  # (n,) float32 coverage of those texels, 0..1
+    tape_noise: np.ndarray | None = None  # (n, 3) float32 standard-normal H, S, V fields there
 
     res_walls: float = WALL_RES
     wall_top: float = WALL_TOP
@@ -174,6 +191,9 @@ def render_floor(track, seed: int = 0, res: float = TEXTURE_RES, margin: float =
                            borderMode=cv2.BORDER_REPLICATE)
     shade += _smooth_noise(rng, (h, w), 20, MOTTLE)    # marble mottling, 10 cm
     shade += _smooth_noise(rng, (h, w), 200, SHEEN)    # broad gloss variation, 1 m
+    gloss = _smooth_noise(rng, (h // 3 + 1, w), 30, GLOSS)    # elongated soft reflections
+    shade += cv2.resize(gloss, (w, h), interpolation=cv2.INTER_LINEAR)
+    del gloss
     shade += rng.standard_normal((h, w), dtype=np.float32) * GRAIN
     for ch in range(3):
         tex.image[..., ch] = np.clip(shade + FLOOR_BGR[ch], 0, 255).astype(np.uint8)
@@ -197,11 +217,19 @@ def render_floor(track, seed: int = 0, res: float = TEXTURE_RES, margin: float =
     bw = max(1, int(round(track.border_width / res)))
     for side in (-1, 1):
         cv2.polylines(tex.image, [poly(side * track.lane_width / 2)], True, BLACK_BGR, bw, cv2.LINE_AA, 4)
-    cv2.polylines(tex.image, [poly(0.0)], True, RED_BGR, max(1, int(round(track.line_width / res))),
-                  cv2.LINE_AA, 4)
+    # the red tape's coverage: an anti-aliased stroke of ``line_width`` minus the ≈ 1 px the
+    # anti-aliasing adds to its FWHM (at 5 mm/px: 9 px for 0.048 m, which images 0.048 m wide)
+    mask = np.zeros((h, w), np.uint8)
+    cv2.polylines(mask, [poly(0.0)], True, 255, max(1, int(round(track.line_width / res - 0.6))), cv2.LINE_AA, 4)
 
     # soft edges (blur), and the floor fading into the wall colour at the room's edge
     cv2.GaussianBlur(tex.image, (0, 0), BLUR, dst=tex.image)
+    cv2.GaussianBlur(mask, (0, 0), BLUR, dst=mask)
+    rows, cols = np.nonzero(mask)
+    tex.tape_idx = (rows.astype(np.int32), cols.astype(np.int32))
+    tex.tape_alpha = mask[rows, cols].astype(np.float32) / 255.0
+    del mask
+    tex.tape_noise = _tape_noise(rng, (h, w), rows, cols)
     n = max(1, int(round(EDGE_FADE / res)))
     for axis, size in ((0, h), (1, w)):
         ramp = np.minimum(np.minimum(np.arange(size), np.arange(size)[::-1]), n) / n
@@ -211,7 +239,56 @@ def render_floor(track, seed: int = 0, res: float = TEXTURE_RES, margin: float =
             tex.image[sl] = (tex.image[sl] * f + np.asarray(WALL_BGR) * (1 - f)).astype(np.uint8)
     xa, ya, xb, yb = tex.room
     tex.walls = render_walls(2 * ((xb - xa) + (yb - ya)), rng)
+    tex.tape_floor = tex.image[tex.tape_idx]
+    tex.image = paint_tape(tex, load_calibration().look["left"])
     return tex
+
+
+def _tape_noise(rng, shape, rows, cols) -> np.ndarray:
+    """(n, 3) float32 standard-normal fields at the tape texels: smooth TAPE_CELL patches plus
+    a per-texel part (TAPE_WHITE of the variance), one field per H, S, V."""
+    h, w = shape
+    out = np.empty((len(rows), 3), np.float32)
+    r, c = rows / TAPE_CELL, cols / TAPE_CELL
+    r0, c0 = np.floor(r).astype(int), np.floor(c).astype(int)
+    fr, fc = (r - r0).astype(np.float32), (c - c0).astype(np.float32)
+    for k in range(3):
+        g = rng.standard_normal((h // TAPE_CELL + 2, w // TAPE_CELL + 2), dtype=np.float32)
+        g = cv2.GaussianBlur(g, (0, 0), 0.7)
+        g /= max(float(g.std()), 1e-6)
+        smooth = ((1 - fr) * (1 - fc) * g[r0, c0] + (1 - fr) * fc * g[r0, c0 + 1]
+                  + fr * (1 - fc) * g[r0 + 1, c0] + fr * fc * g[r0 + 1, c0 + 1])
+        smooth /= max(float(smooth.std()), 1e-6)
+        out[:, k] = (math.sqrt(1 - TAPE_WHITE) * smooth
+                     + math.sqrt(TAPE_WHITE) * rng.standard_normal(len(rows), dtype=np.float32))
+    return out
+
+
+def tape_colours(noise: np.ndarray, look) -> np.ndarray:
+    """BGR uint8 (n, 3) of the tape texels from their standard-normal fields ``noise`` (n, 3) and a
+    lens's real tape HSV distribution ``look`` (:class:`lib.sim.calib.LensLook`): hue (unwrapped,
+    wrapped back at 180), S and V each normal with the real mean and sd."""
+    hue = np.mod(look.tape_hue + look.tape_hue_sd * noise[:, 0], 180.0)
+    sat = np.clip(look.tape_sat + look.tape_sat_sd * noise[:, 1], 0, 255)
+    val = np.clip(look.tape_val + look.tape_val_sd * noise[:, 2], 0, 255)
+    hsv = np.round(np.stack([hue, sat, val], axis=1)).astype(np.uint8)
+    hsv[:, 0] = np.where(hsv[:, 0] >= 180, 0, hsv[:, 0])
+    return cv2.cvtColor(hsv[None], cv2.COLOR_HSV2BGR)[0]
+
+
+def paint_tape(tex: FloorTexture, look, gains=(1.0, 1.0, 1.0)) -> np.ndarray:
+    """A copy of ``tex.image`` whose floor is scaled by the BGR ``gains`` (a lens's white balance)
+    and whose red tape is painted in ``look``'s colours (see :func:`tape_colours`)."""
+    img = tex.image.copy() if tuple(gains) == (1.0, 1.0, 1.0) else cv2.LUT(tex.image, _gain_lut(gains))
+    a = tex.tape_alpha[:, None]
+    under = tex.tape_floor * np.asarray(gains, np.float32)
+    img[tex.tape_idx] = np.clip(np.round(under * (1 - a) + tape_colours(tex.tape_noise, look) * a), 0, 255)
+    return img
+
+
+def _gain_lut(gains) -> np.ndarray:
+    x = np.arange(256, dtype=np.float64)
+    return np.clip(np.round(np.stack([x * g for g in gains], axis=1)), 0, 255).astype(np.uint8)[None]
 
 
 def render_walls(perimeter: float, rng: np.random.Generator) -> np.ndarray:

@@ -49,7 +49,7 @@ from lib.errors import ConfigError
 from lib.io import atomic_write
 from lib.sim import camera
 from lib.sim.track import load_track
-from lib.study.calibration_features import (MIN_WIDTH_PX, border_vanishing_rows, frame_features,
+from lib.study.calibration_features import (JPEG_QUALITY, MIN_WIDTH_PX, border_vanishing_rows, frame_features,
                                             stereo_pairs, to_crop)
 from lib.study.realstats import calibration_sections, folder_latency, folder_stats
 
@@ -266,23 +266,20 @@ def fit_camera(folders=None, boot: int = 12, seed: int = 0, stride: int = 1, max
     return fit
 
 
-def sim_truth() -> dict:
-    """The simulator camera's parameters (lib.sim.camera), in the fit's terms."""
-    hz = getattr(camera, "HORIZON_ROW", camera.CY - camera.FY * math.tan(camera.CAM_PITCH))
-    hz = hz if isinstance(hz, dict) else {"left": hz, "right": hz}
-    return {"height_m": float(camera.CAM_HEIGHT), "horizon_row_left": float(hz["left"]),
-            "horizon_row_right": float(hz["right"]), "fx_px": float(camera.FX),
+def sim_truth(geometry=None) -> dict:
+    """The simulator camera's parameters (``geometry``, default lib.sim.camera's), in the fit's terms."""
+    g = geometry or camera.GEOMETRY
+    return {"height_m": float(g.height), "horizon_row_left": float(g.horizon_row("left")),
+            "horizon_row_right": float(g.horizon_row("right")), "fx_px": float(g.fx),
             "baseline_m": float(camera.LENS_Y["left"] - camera.LENS_Y["right"])}
 
 
-def synthetic_check(n: int = 60, seed: int = 1, boot: int = 0, track: str = "paper") -> dict:
+def synthetic_check(n: int = 60, seed: int = 1, boot: int = 0, track: str = "paper", geometry=None) -> dict:
     """Render ``n`` stereo pairs on the first straight of ``track`` with the simulator's camera at
-    its own (known) parameters, run them through the real-frame pipeline (224 crop, JPEG q85,
-    features, fit) and compare -> {"truth", "fit" (CameraFit as a dict), "error"}.
-
-    StereoCamera takes no geometry arguments (its parameters are lib.sim.camera's constants), so
-    this recovers those constants; nothing is monkeypatched."""
-    cam = camera.StereoCamera(track, seed=seed)
+    known parameters (``geometry``, a lib.sim.calib.CameraGeometry; default the renderer's own),
+    run them through the real-frame pipeline (224 crop, JPEG q85, features, fit) and compare
+    -> {"truth", "fit" (CameraFit as a dict), "error"}. Nothing is monkeypatched."""
+    cam = camera.StereoCamera(track, seed=seed, geometry=geometry)
     trk = cam.track
     rng = config.make_rng(seed, "calibration-synthetic")
     stamps, cams, feats = [], [], []
@@ -295,7 +292,7 @@ def synthetic_check(n: int = 60, seed: int = 1, boot: int = 0, track: str = "pap
             stamps.append(0.04 * k)
             cams.append(lens)
     pairs = stereo_pairs(np.array(stamps), np.array(cams), feats)
-    truth = sim_truth()
+    truth = sim_truth(cam.geometry)
     fit = fit_pairs(pairs, baseline=truth["baseline_m"], fx=truth["fx_px"], boot=boot, seed=seed, checks=False)
     fit.folders = [f"sim:{load_track(track).name}"]
     fit.border_horizon = border_horizon(feats, np.array(cams))
@@ -325,6 +322,20 @@ def write_calibration(fit: CameraFit, stats: dict, path) -> Path:
     return atomic_write(path, json.dumps(doc, indent=1, default=float) + "\n")
 
 
+def lighting_section(stats: dict) -> dict:
+    """Per lens, the spread over frames of the floor band's mean V and within-frame V std
+    (percentiles averaged over the folders of ``stats``): the ranges of Lighting.sample."""
+    out = {}
+    for lens in ("left", "right"):
+        sec = {}
+        for key in ("per_frame_mean_val", "within_frame_std_val"):
+            per = [s[lens]["floor"][key] for s in stats.values()]
+            sec[key] = {p: float(np.mean([d[p] for d in per])) for p in ("p5", "p25", "p50", "p75", "p95")}
+        sec["evidence"] = {"folders": [s["folder"] for s in stats.values()], "method": "lib.study.realstats.folder_stats"}
+        out[lens] = sec
+    return out
+
+
 def build_calibration(path, root=None, boot: int = 12, stride: int = 2, seed: int = 0) -> Path:
     """Fit on the two training folders only (config.REAL_TRAIN_DIRS under ``root``, default
     RACECAR_REAL_DATA) and write the calibration file: camera (:func:`fit_camera`), appearance
@@ -336,4 +347,8 @@ def build_calibration(path, root=None, boot: int = 12, stride: int = 2, seed: in
     folders = [root / d for d in config.REAL_TRAIN_DIRS]
     fit = fit_camera(folders, boot=boot, seed=seed)
     stats = {kind: folder_stats(f, stride, seed=seed) for kind, f in zip(("pd", "person"), folders)}
-    return write_calibration(fit, calibration_sections(stats, folder_latency(folders[0], seed=seed)), path)
+    sections = calibration_sections(stats, folder_latency(folders[0], seed=seed))
+    sections["lighting"] = lighting_section(stats)
+    sections["jpeg"] = {"quality": JPEG_QUALITY, "evidence": "the real files' luminance quantisation tables "
+                        "(lib.study.calibration_features.JPEG_QUALITY); the renderer's jpeg_roundtrip"}
+    return write_calibration(fit, sections, path)
