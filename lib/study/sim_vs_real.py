@@ -85,3 +85,116 @@ def sim_vs_real_figure(real_root=None, track="paper", n: int = 4, lens: str = "l
                  fontsize=10)
     fig.tight_layout()
     return fig
+
+
+# --------------------------------------------------------------------------------------------
+# Appearance statistics, real vs simulated (issue 12)
+# --------------------------------------------------------------------------------------------
+HIST_PANELS = (("tape", "hist_hue_unwrapped", "tape hue (unwrapped, 180+ = 0+)"),
+               ("tape", "hist_sat", "tape saturation S"), ("tape", "hist_val", "tape value V"),
+               ("floor", "hist_val", "floor pixel V"), ("floor", "hist_per_frame_mean_val", "per-frame mean floor V"),
+               ("floor", "hist_within_frame_std_val", "within-frame floor V std"),
+               ("glare", "hist_blob_area_crop_px", "glare blob area (crop px)"))
+"""The histogram panels: (section, histogram key of lib.study.realstats.ImageStats.summary, x label)."""
+
+
+def _lenses(stats: dict) -> dict:
+    """{lens: summary} from a realstats folder_stats/sim result or {lens: summary} as it is."""
+    return {lens: stats[lens] for lens in ("left", "right") if lens in stats and "glare" in stats[lens]}
+
+
+def appearance_histograms(real_stats: dict, sim_stats: dict):
+    """A matplotlib Figure of real against simulated appearance histograms, both lenses.
+
+    ``real_stats`` and ``sim_stats``: {"left": summary, "right": summary} with the
+    :class:`lib.study.realstats.ImageStats` summaries (``folder_stats`` results have that shape;
+    for simulated frames use ``image_stats`` per lens). Rows: lenses; columns: tape hue, S, V,
+    floor V, per-frame mean V, within-frame std, glare blob areas (log x). Densities, so folders
+    of different lengths compare."""
+    import matplotlib.pyplot as plt
+
+    real, sim = _lenses(real_stats), _lenses(sim_stats)
+    lenses = [lens for lens in ("left", "right") if lens in real or lens in sim]
+    fig, axes = plt.subplots(len(lenses), len(HIST_PANELS), figsize=(2.6 * len(HIST_PANELS), 2.5 * len(lenses)),
+                             squeeze=False)
+    for r, lens in enumerate(lenses):
+        for c, (section, key, label) in enumerate(HIST_PANELS):
+            ax = axes[r, c]
+            for name, src, style in (("real", real, dict(color="k")), ("sim", sim, dict(color="tab:red"))):
+                h = src.get(lens, {}).get(section, {}).get(key)
+                if not h:
+                    continue
+                edges, counts = np.asarray(h["edges"], float), np.asarray(h["counts"], float)
+                dens = counts / max(counts.sum(), 1) / np.diff(edges)
+                ax.stairs(dens, edges, label=name, **style)
+            if section == "glare":
+                ax.set_xscale("log")
+            ax.set_xlabel(label, fontsize=8)
+            ax.set_ylabel(f"{lens} lens: density" if c == 0 else "density", fontsize=8)
+            ax.tick_params(labelsize=7)
+            if r == 0 and c == 0:
+                ax.legend(fontsize=7)
+    fig.suptitle("Appearance of the real training frames (black) and simulated frames (red), 224x224 crops",
+                 fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+HEADLINE = (("tape share in the authors' HSV window", ("tape", "share_in_window_core")),
+            ("tape hue (unwrapped)", ("tape", "hue_unwrapped", "mean")), ("tape S", ("tape", "sat", "mean")),
+            ("tape V", ("tape", "val", "mean")), ("floor mean V", ("floor", "per_frame_mean_val", "mean")),
+            ("floor per-frame mean V sd", ("floor", "per_frame_mean_val", "sd")),
+            ("floor within-frame V std", ("floor", "within_frame_std_val", "mean")),
+            ("floor S", ("floor", "sat", "mean")), ("glare probability (frames with a blob >= 20 px)",
+                                                     ("glare", "probability")),
+            ("glare blobs per frame", ("glare", "blobs_per_frame")),
+            ("glare blob area p90 (crop px)", ("glare", "blob_area_crop_px", "p90")),
+            ("glare blob area max (crop px)", ("glare", "blob_area_max")))
+"""The headline statistics: (label, key path into an ImageStats summary)."""
+
+
+def _get(d: dict, path):
+    for k in path:
+        if not isinstance(d, dict) or k not in d:
+            return float("nan")
+        d = d[k]
+    return float(d)
+
+
+def appearance_table(real_stats: dict, sim_stats: dict, **more) -> list[dict]:
+    """The headline statistics, real vs sim per lens -> rows {"statistic", "lens", "real", "sim",
+    **more}: each extra keyword is another {lens: summary} column (e.g. ``varied=...``). Turn it
+    into a DataFrame with ``pandas.DataFrame(rows)``."""
+    cols = {"real": _lenses(real_stats), "sim": _lenses(sim_stats), **{k: _lenses(v) for k, v in more.items()}}
+    rows = []
+    for label, path in HEADLINE:
+        for lens in ("left", "right"):
+            row = {"statistic": label, "lens": lens}
+            row.update({name: round(_get(src.get(lens, {}), path), 3) for name, src in cols.items()})
+            rows.append(row)
+    return rows
+
+
+def sim_appearance_stats(track="paper", n: int = 200, lighting: str = "constant", seed: int = 0,
+                         speed: float = config.SPEED_HIGH) -> dict:
+    """ImageStats summaries {lens: summary} of ``n`` consecutive simulated frames per lens along
+    ``track`` at ``speed`` (25 frames/s, a slow weave about the line), through the real data's crop
+    and JPEG (lib.study.realstats); ``lighting`` "varied" draws a new lighting every 50 frames."""
+    from lib.study.realstats import image_stats
+
+    cam = StereoCamera(track, seed=seed)
+    t = cam.track
+    out = {}
+    for lens in ("left", "right"):
+        rng = config.make_rng(seed, "appearance", lighting, lens)
+        frames = []
+        for k in range(n):
+            if k % 50 == 0:
+                light = (Lighting.sample(config.make_rng(seed, "appearance-light", k // 50))
+                         if lighting == "varied" else Lighting.constant())
+            s, ph = (speed * k / 25.0 + 0.5) % t.length, 2 * np.pi * k / 100.0
+            x, y, h = t.pose(s, 0.05 * np.sin(ph))
+            h += 0.03 * np.cos(ph)
+            frames.append(cam.render(x - CAM_X * np.cos(h), y - CAM_X * np.sin(h), h, lens, light, rng, speed))
+        out[lens] = image_stats(frames, seed)
+    return out
