@@ -227,7 +227,7 @@ class World:
         self.s_prev = tr.project(*self.car.centre())[0]
         for x, y, r in spec.obstacles:
             self.car.add_obstacle(x, y, r)
-        self.k, self.n_sub, self.pending, self._pub_ns = 0, 0, deque(), None
+        self.k, self.n_sub, self.pending, self._pub_ns, self._right_ns = 0, 0, deque(), None, 0
         self._rngs = {key: config.make_rng(spec.seed, key)
                       for key in ("frame-timing", "stereo-offset", "pd-latency")}
         self.trace, self.events = Trace(), []
@@ -249,7 +249,10 @@ class World:
         cmd = float(command)
         if not math.isfinite(cmd):
             raise ConfigError(f"controller returned a non-finite steering angle {cmd} at t={t:.2f} s")
-        lat = self._latency() if latency_s is None else latency_s
+        if latency_s is not None:
+            lat = latency_s
+        else:
+            lat = self._lat_s if self._lat_draw is None else self._latency()
         pub_ns = stamp + int(round(lat * 1e9))
         if self._pub_ns is not None and pub_ns < self._pub_ns:
             pub_ns = self._pub_ns               # published in order: waits for the previous one
@@ -335,6 +338,11 @@ class World:
         return RunResult(summary, trace, self.track, self.spec.params(), frames, index,
                          self.ended, list(self.events))
 
+    @property
+    def lens_stamps(self) -> dict:
+        """{lens: bag ns} of the current frames (the right lens offset under drawn timing)."""
+        return {"left": self.stamp_ns, "right": self.stamp_ns + self._right_ns}
+
     # --- parts ----------------------------------------------------------------------------
     def _latency(self) -> float:
         """This frame's capture-to-publication latency, s (fixed, or a draw of the real PD's)."""
@@ -380,11 +388,10 @@ class World:
         images = {lens: self.render(lens) for lens in self.lenses}
         if self.uniform:
             self.t, stamp = self.k * config.DT, EPOCH_NS + self.k * DT_NS
-            self.lens_stamps = {"left": stamp, "right": stamp}
         else:
             self.t, stamp = self.n_sub / carmod.PHYSICS_HZ, EPOCH_NS + self.n_sub * SUB_NS
             off = float(self._rngs["stereo-offset"].choice(self._timing["stereo_offsets"]))
-            self.lens_stamps = {"left": stamp, "right": stamp + int(round(off * 1e9))}
+            self._right_ns = int(round(off * 1e9))
         self.stamp_ns = stamp
         for o in self.observers:
             o.on_frame(self.k, stamp, images, st)
