@@ -78,6 +78,8 @@ FIRST_FLOOR_ROW = {lens: int(math.floor(v)) + 1 for lens, v in HORIZON_ROW.items
 EXPOSURE_S = 0.008
 """Exposure time of the motion blur, s: a prior (the real blur, a 2.6 px FWHM offset in the fit,
 mixes focus, JPEG and motion)."""
+NOISE_ROW0 = config.REAL_CROP_ROWS[0]
+"""First row that gets sensor noise (the rows above are never in the real data's crop)."""
 BLUR_BANDS = 4
 """Row bands of the motion blur below the horizon (one box length each)."""
 MIP_ROWS = (252, 231, 216, 205)
@@ -265,11 +267,12 @@ class StereoCamera:
                 kx = int(round(rate * speed * EXPOSURE_S * 0.25 * W / max(b - view["cy"], 1.0)))
                 if ky >= 2 or kx >= 2:
                     cv2.blur(frame[a:b], (max(1, kx), max(1, ky)), dst=frame[a:b])
-        if assets["noise"] is not None:
+        if assets["noise"] is not None:   # on the rows the real data kept (180:360): half the cost
             k, bank = assets["noise"]
             dy, dx = (int(v) for v in (rng or self._rng).integers(0, 32, 2))
-            cv2.subtract(frame, (k, k, k, 0), dst=frame)
-            cv2.add(frame, bank[dy:dy + H, dx:dx + W], dst=frame)
+            low = frame[NOISE_ROW0:]
+            cv2.subtract(low, (k, k, k, 0), dst=low)
+            cv2.add(low, bank[dy:dy + H - NOISE_ROW0, dx:dx + W], dst=low)
         return frame
 
     def render_stereo(self, x: float, y: float, yaw: float, lighting: Lighting | None = None,

@@ -59,10 +59,12 @@ Brightness and contrast from the real frames (:func:`_ranges`); ``glare_prob`` 1
 run shows the room's reflections, and the share of frames with one (0.34-0.44) comes from the
 spacing of the world-fixed lattice; gamma, cast, glare strength, shadows and noise are priors
 (the real frames' JPEG hides the sensor noise)."""
-MEDIAN = {"glare": 180.0, "glare_spacing": 22.0, "glare_angle": 0.35, "glare_offset": (3.0, 5.0), "ceiling": 3.0,
+MEDIAN = {"glare": 180.0, "glare_spacing": 22.0, "glare_angle": 0.35, "glare_offset": (9.0, 2.0), "ceiling": 3.0,
           "noise": 1.6}
 """The constant lighting: the median real conditions (identity tone; the floor texture carries
-the real median floor), the middle of the glare and noise ranges."""
+the real median floor), the middle of the glare and noise ranges; a lattice of 22 m placed so
+that a lap of the paper track shows glare in 41 % / 36 % of the frames (left / right; real 44 % /
+34 %: the share swings from 0.1 to 0.9 with the lattice's placement)."""
 
 
 @dataclass(frozen=True)
