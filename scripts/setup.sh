@@ -11,5 +11,10 @@ if ! cmp -s environment.txt "$stamp"; then
   cp environment.txt "$stamp"
 fi
 export PATH="$PWD/.venv/bin:$PATH"
+# the notebooks' named kernel, inside .venv (so Jupyter started from .venv lists it)
+if [ ! -f .venv/share/jupyter/kernels/racecar-il/kernel.json ]; then
+  .venv/bin/python -m ipykernel install --sys-prefix --name racecar-il \
+    --display-name "racecar-il (Python $(.venv/bin/python -c 'import sys; print("%d.%d" % sys.version_info[:2])'))" >/dev/null
+fi
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-2}
 export MPLBACKEND=Agg
