@@ -60,7 +60,7 @@ FY = GEOMETRY.fy
 CX = GEOMETRY.cx
 """Principal point column, px."""
 CY = GEOMETRY.cy_left
-"""Principal point row of the left lens, px (level)."""
+"""Principal point row of the left lens (level), px."""
 CAM_HEIGHT = GEOMETRY.height
 """Height of the lenses above the floor, m (fitted)."""
 CAM_PITCH = GEOMETRY.pitch
@@ -79,7 +79,7 @@ EXPOSURE_S = 0.008
 """Exposure time of the motion blur, s: a prior (the real blur, a 2.6 px FWHM offset in the fit,
 mixes focus, JPEG and motion)."""
 NOISE_ROW0 = config.REAL_CROP_ROWS[0]
-"""First row that gets sensor noise (the rows above are never in the real data's crop)."""
+"""First row with sensor noise (the rows above are not in the real data's crop)."""
 BLUR_BANDS = 4
 """Row bands of the motion blur below the horizon (one box length each)."""
 MIP_ROWS = (252, 231, 216, 205)
@@ -353,17 +353,19 @@ class StereoCamera:
 
     def _pyramid(self, assets: dict, lens: str) -> list:
         """The lit texture pyramid of ``lens`` under ``assets``'s lighting (built on first use)."""
-        pyr = assets["pyramid"]
+        pyr, L = assets["pyramid"], assets["lighting"]
         if lens not in pyr:
-            if lens not in self._lens_tex:   # the lens's tape colours and white balance, once
-                self._lens_tex[lens] = paint_tape(self.texture, CALIBRATION.look[lens], lens_gains(lens))
-            img = self._lens_tex[lens]
-            L = assets["lighting"]
+            # the lens's tape colours and white balance (the right lens's copy is not kept: memory)
+            img, own = self._lens_tex.get(lens), False
+            if img is None:
+                img, own = paint_tape(self.texture, CALIBRATION.look[lens], lens_gains(lens)), True
             if L.shadows > 0:
                 shade = soft_shadows(self.texture, L.shadows, L.shadow_seed)
-                img = np.stack([img[..., ch] * shade for ch in range(3)], axis=2).astype(np.uint8)
+                img, own = (img if own else img.copy()), True
+                for ch in range(3):
+                    img[..., ch] = img[..., ch] * shade
             if L != _CONSTANT:
-                img = cv2.LUT(img, assets["lut"])
+                img = cv2.LUT(img, assets["lut"], dst=img if own else None)
             levels = [img]
             for _ in MIP_ROWS:
                 levels.append(cv2.resize(levels[-1], None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA))
@@ -380,6 +382,8 @@ class StereoCamera:
             self._baked.move_to_end(lighting)
             self._last = (lighting, self._baked[lighting])
             return self._last[1]
+        for old in self._baked.values():   # memory: only the newest lighting keeps a right-lens pyramid
+            old["pyramid"].pop("right", None)
         lut = lighting.lut()
         identity = (lut[0] == np.arange(256)[:, None]).all()
         wall = tuple(int(v) for v in cv2.LUT(np.array([[self.texture.wall]], np.uint8), lut)[0, 0])
@@ -410,6 +414,7 @@ class StereoCamera:
         self._baked[lighting] = assets
         while len(self._baked) > 2:
             self._baked.popitem(last=False)
+
         self._last = (lighting, assets)
         return assets
 

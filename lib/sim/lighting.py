@@ -135,7 +135,9 @@ def soft_shadows(tex, strength: float, seed: int) -> np.ndarray:
         cv2.ellipse(small, (centre, size, float(rng.uniform(0, 180))), float(rng.uniform(0.5, 1.0)), -1)
     small = np.clip(cv2.GaussianBlur(small, (0, 0), 0.25 / res), 0, 1)
     big = cv2.resize(small, (tex.image.shape[1], tex.image.shape[0]), interpolation=cv2.INTER_LINEAR)
-    return 1.0 - strength * big
+    big *= -strength   # in place: 1 - strength * big without a second full-size array
+    big += 1.0
+    return big
 
 
 def glare_sprites(L: Lighting, fx: float, height: float) -> list:

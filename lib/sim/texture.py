@@ -73,10 +73,13 @@ BLUR = 1.0
 """Gaussian blur of the finished texture, px (tape and grout edges are soft in real frames)."""
 CACHE_SIZE = 4
 """Textures kept in memory."""
-TEXTURE_BYTES_PER_PX = 30
+TEXTURE_BYTES_PER_PX = 34
 """Peak memory per texture pixel of a track's camera, bytes: building the texture takes ≈ 16 B/px
-(float32 noise fields beside the uint8 image), rendering under two lightings ≈ 28 B/px (the lit
-texture pyramids and shadow maps of the last two lightings), measured on 5 and 10 m circles."""
+(float32 noise fields beside the uint8 image), rendering both lenses under two lightings ≈ 33 B/px
+(the lit texture pyramids of the last two lightings, each lens its own with its tape colours and
+white balance, the right lens's for the newest lighting only, and a shadow map; tracemalloc on
+the paper track: 32.8 B/px, 27.4 before the per-lens textures; first measured on 5 and 10 m
+circles)."""
 TEXTURE_BUDGET_BYTES = 512 * 2**20
 """Most memory one track's floor texture and camera may take (:func:`texture_bytes`), bytes:
 512 MiB ≈ 17.9 Mpx, e.g. a 21 m square of floor (the paper track's is 3.3 Mpx, ≈ 100 MB)."""
@@ -240,7 +243,7 @@ def render_floor(track, seed: int = 0, res: float = TEXTURE_RES, margin: float =
     xa, ya, xb, yb = tex.room
     tex.walls = render_walls(2 * ((xb - xa) + (yb - ya)), rng)
     tex.tape_floor = tex.image[tex.tape_idx]
-    tex.image = paint_tape(tex, load_calibration().look["left"])
+    paint_tape(tex, load_calibration().look["left"], inplace=True)
     return tex
 
 
@@ -276,10 +279,12 @@ def tape_colours(noise: np.ndarray, look) -> np.ndarray:
     return cv2.cvtColor(hsv[None], cv2.COLOR_HSV2BGR)[0]
 
 
-def paint_tape(tex: FloorTexture, look, gains=(1.0, 1.0, 1.0)) -> np.ndarray:
-    """A copy of ``tex.image`` whose floor is scaled by the BGR ``gains`` (a lens's white balance)
-    and whose red tape is painted in ``look``'s colours (see :func:`tape_colours`)."""
-    img = tex.image.copy() if tuple(gains) == (1.0, 1.0, 1.0) else cv2.LUT(tex.image, _gain_lut(gains))
+def paint_tape(tex: FloorTexture, look, gains=(1.0, 1.0, 1.0), inplace: bool = False) -> np.ndarray:
+    """A copy of ``tex.image`` (``inplace``: ``tex.image`` itself) whose floor is scaled by the BGR
+    ``gains`` (a lens's white balance) and whose red tape is painted in ``look``'s colours (see
+    :func:`tape_colours`)."""
+    plain = tuple(gains) == (1.0, 1.0, 1.0)
+    img = (tex.image if inplace else tex.image.copy()) if plain else cv2.LUT(tex.image, _gain_lut(gains))
     a = tex.tape_alpha[:, None]
     under = tex.tape_floor * np.asarray(gains, np.float32)
     img[tex.tape_idx] = np.clip(np.round(under * (1 - a) + tape_colours(tex.tape_noise, look) * a), 0, 255)
