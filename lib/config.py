@@ -217,7 +217,12 @@ class Profile:
     """torch threads for training."""
     # --- DAgger and DART (lib.study.dagger) ---
     dagger_iterations: int = 6
-    """DAgger iterations, iteration 0 (behaviour cloning on pd_train) included."""
+    """DAgger iterations, iteration 0 (behaviour cloning on pd_train) included. Cost, measured with
+    cnn_lstm in the default profile (3 iterations; 8 rollouts of 5 s = 1000 frames each; 3 epochs
+    per retrain; 8 closed-loop runs of 2 laps) on the shared 2-core machine at load 6-8 from
+    other jobs: iteration 1 took 5.4 min wall (rollouts 22 s, retraining on 1900 frames 248 s,
+    evaluation 56 s); the whole run 31 min wall but 10.8 CPU-min (user + sys), i.e. about
+    6-11 min on two otherwise idle cores; retraining grows with the aggregate."""
     dagger_rollout_s: float = 20.0
     """Simulated seconds of each DAgger (and DART) rollout, s."""
     dagger_speeds: tuple = SPEEDS

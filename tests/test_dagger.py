@@ -38,7 +38,7 @@ class Interrupt(Exception):
 def test_schedule_and_conditions():
     assert ro.beta(0, 1.0, 0.5) == 1.0 and ro.beta(1, 1.0, 0.5) == 0.5 and ro.beta(3, 0.8, 0.5) == 0.1
     conds = ro.rollout_conditions(config.get_profile("default"))
-    assert len(conds) == 2 * 2 * 2 * 2 and conds[0].track == "paper"
+    assert len(conds) == 2 * 1 * 2 * 2 and conds[0].track == "paper"
     assert conds[-1].track.startswith("random:")
     assert ro.rollout_tracks(SMOKE) == ["paper"]
 

@@ -10,8 +10,9 @@ texture over the memory budget. A refused candidate is drawn again from the next
 ``random_track(seed)`` is the same track in every process and different seeds give different
 tracks.
 
-Limits of the generator (beyond the validator's): semi-axes within :data:`AXIS_RANGE` (a track
-of at most ~9 x 7 m, like the paper's 7.8 x 3.8 m room, its floor texture well within budget),
+Limits of the generator (beyond the validator's): semi-axes within :data:`AXIS_RANGE` (tracks
+14-21 m long, typically 5-8 m across and at most ~11 m, like the paper's 7.8 x 3.8 m track:
+floor textures well within budget),
 lane widths within :data:`LANE_RANGE` (the built-ins' 0.9-1.0 m), the default bumpiness 0.25.
 """
 from __future__ import annotations

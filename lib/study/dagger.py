@@ -135,7 +135,7 @@ def _iteration(i: int, run_dir: Path, model: str, model_cfg: dict, profile: Prof
             if not p.name.startswith(".")]
     ckpt = iteration_checkpoint(run_dir, i)
     res = fit(model, dict(model_cfg), [*base, *bags], profile, ckpt, camera=camera,
-              resume=False, progress=progress)
+              epochs=profile.dagger_epochs or None, resume=False, progress=progress)
     t2 = time.perf_counter()
     hook("evaluate", i)
     row.update(evaluate_iteration(ckpt, profile, f"dagger-{run_dir.name}-it{i:02d}",

@@ -75,11 +75,11 @@ def rollout_tracks(profile: Profile | None = None, track: str = "paper") -> list
 
 
 def rollout_conditions(profile: Profile | None = None, tracks=None) -> list[RolloutCondition]:
-    """Tracks x the profile's starts x both directions x ``dagger_speeds``."""
+    """Tracks x ``dagger_starts`` x both directions x ``dagger_speeds`` of the profile."""
     p = profile or get_profile()
     tracks = rollout_tracks(p) if tracks is None else list(tracks)
     return [RolloutCondition(str(t), float(s), d, float(v))
-            for t, s, d, v in itertools.product(tracks, p.starts, DIRECTIONS, p.dagger_speeds)]
+            for t, s, d, v in itertools.product(tracks, p.dagger_starts, DIRECTIONS, p.dagger_speeds)]
 
 
 def _executor(mode: str, learner, beta_: float, noise_rad: float, seed: int):
