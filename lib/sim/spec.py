@@ -44,11 +44,10 @@ capture interval drawn from the real PD / person run's left-lens intervals (cali
 LATENCY_DISTS = ("fixed", "pd")
 """Latency of a run: "fixed" = ``latency_ms`` on every frame; "pd" = per frame, drawn from the
 calibration's ``pd_latency.samples_s`` (the real PD's capture-to-command lag)."""
-CALIBRATION_PATHS = (Path(__file__).with_name("calibration.json"),
-                     Path("/tmp/issue12/calibration.json"))
+CALIBRATION_PATHS = (Path(__file__).with_name("calibration.json"),)
 """Where the timing calibration is read: the committed lib/sim/calibration.json (the file
-lib.sim.calib loads; its ``timing`` and ``pd_latency`` sections) first; the second is the
-measurement's working copy, used only until the committed file exists."""
+lib.sim.calib loads; its ``timing`` and ``pd_latency`` sections, written by
+lib.study.realstats.calibration_sections from the two training folders)."""
 
 
 @lru_cache(maxsize=None)
