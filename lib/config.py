@@ -215,6 +215,21 @@ class Profile:
     """Cap on real frames per folder and camera (0 = all)."""
     threads: int = 2
     """torch threads for training."""
+    # --- recipe levers (issue 14; lib.learning.levers, lib.study.recipe_study) ---
+    lr_schedule: str = "constant"
+    """Learning-rate schedule per step: "constant" | "cosine" | "onecycle"."""
+    weight_decay: float = 0.0
+    """Decoupled weight decay (AdamW) when > 0; 0 = the paper's Adam."""
+    patience: int = 0
+    """Early stopping: epochs without a better validation loss before training stops (0 = off)."""
+    seq_augment: bool = False
+    """Whether the sequence models get the photometric augmentation too (the CNN always does)."""
+    jitter: tuple = (0.0, 0.0, 0.0)
+    """Photometric jitter beyond the x3 brightness: (brightness +- grey levels, contrast +-,
+    colour gain +-), drawn per sample and epoch."""
+    val_split: str = "random"
+    """Validation split of fit: "random" (seeded 85/15 by sample) or "time" (the last 15 % of
+    each run's time)."""
     # --- DAgger and DART (lib.study.dagger) ---
     dagger_iterations: int = 6
     """DAgger iterations, iteration 0 (behaviour cloning on pd_train) included. Cost, measured with

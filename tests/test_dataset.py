@@ -104,23 +104,34 @@ def test_camera_selection():
         build_frameset(log, SMALL, camera="top")
 
 
-def test_brightness_augmentation_triples_samples_not_frames():
+def test_brightness_augmentation_is_drawn_per_sample_and_epoch():
     log = make_log(n=5)
     fs = build_frameset(log, SMALL, seq_len=3, augment=True)
     d = config.BRIGHTNESS_DELTA
-    assert len(fs.frames) == 5 and len(fs) == 9 and list(fs.shift) == [0] * 3 + [d] * 3 + [-d] * 3
-    assert np.array_equal(fs.index[:3], fs.index[3:6]) and np.array_equal(fs.targets[:3],
-                                                                          fs.targets[6:])
-    base, bright, dark = fs.sample(0), fs.sample(3), fs.sample(6)
-    assert np.array_equal(bright, np.clip(base.astype(int) + d, 0, 255))
-    assert np.array_equal(dark, np.clip(base.astype(int) - d, 0, 255))
-    assert np.array_equal(brightness(base, 0), base)
+    assert len(fs.frames) == 5 and len(fs) == 3 and list(fs.shift) == [0] * 3  # no x3 rows
+    assert fs.photometric.shifts == (0, d, -d) and "brightness x3" in fs.description
+    mean, std = np.zeros(3, np.float32), np.ones(3, np.float32)
+    ds = TorchFrames(fs, mean, std, seed=5)
+    seen = set()
+    for epoch in range(1, 9):
+        ds.set_epoch(epoch)
+        shifts = ds._draws["shift"]
+        seen |= set(shifts.tolist())
+        for m in range(len(fs)):
+            want = brightness(fs.sample(m), int(shifts[m])).astype(np.float32)
+            assert np.array_equal(ds[m][0].numpy(), np.moveaxis(want, -1, -3))
+    assert seen == {0, d, -d}
+    again = TorchFrames(fs, mean, std, seed=5)
+    again.set_epoch(3)
+    ds.set_epoch(3)
+    assert torch.equal(again.__getitems__([0, 1, 2])[1][0], ds[1][0])  # seeded by (seed, epoch)
+    assert np.array_equal(brightness(fs.sample(0), 0), fs.sample(0))
 
 
-def test_split_is_seeded_85_15_and_keeps_brightness_twins_together():
+def test_split_is_seeded_85_15():
     fs = build_frameset(make_log(n=40), SMALL, augment=True)
     train, val = split_train_val(fs, seed=3)
-    assert len(train) + len(val) == len(fs) and len(val) == 3 * 6  # 15 % of 40 ends, rounded
+    assert len(train) + len(val) == len(fs) and len(val) == 6  # 15 % of 40, rounded
     ends_t, ends_v = set(train.index[:, -1]), set(val.index[:, -1])
     assert not ends_t & ends_v and len(ends_t | ends_v) == 40
     again = split_train_val(fs, seed=3)
@@ -146,7 +157,8 @@ def test_zscore_uses_the_training_split_and_its_shifts():
     fs = build_frameset(make_log(n=30), SMALL, seq_len=3, augment=True)
     train, _ = split_train_val(fs, seed=0)
     mean, std = zscore_stats(train)
-    pairs = sorted({(int(f), int(s)) for row, s in zip(train.index, train.shift) for f in row})
+    d = config.BRIGHTNESS_DELTA
+    pairs = sorted({(int(f), s) for row in train.index for f in row for s in (0, d, -d)})
     pixels = np.concatenate([brightness(fs.frames[f], s).reshape(-1, 3) for f, s in pairs])
     assert mean.shape == (3,) and mean.dtype == np.float32
     assert np.allclose(mean, pixels.mean(axis=0), atol=1e-3)
@@ -158,13 +170,14 @@ def test_zscore_uses_the_training_split_and_its_shifts():
 def test_torch_frames_items():
     fs = build_frameset(make_log(n=6), config.PILOTNET_HW, seq_len=3, augment=True)
     mean, std = zscore_stats(fs)
-    ds = TorchFrames(fs, mean, std)
-    x, y = ds[4]
-    assert len(ds) == 12 and x.shape == (3, 3, 66, 200) and x.dtype == torch.float32
-    assert y.dtype == torch.float32 and float(y) == pytest.approx(float(fs.targets[4]))
-    assert torch.allclose(x, torch.from_numpy(normalize(fs.sample(4), mean, std)))
-    batch = next(iter(torch.utils.data.DataLoader(ds, batch_size=5)))
-    assert batch[0].shape == (5, 3, 3, 66, 200)
+    ds = TorchFrames(fs, mean, std, photometric=None)
+    x, y = ds[3]
+    assert len(ds) == 4 and x.shape == (3, 3, 66, 200) and x.dtype == torch.float32
+    assert y.dtype == torch.float32 and float(y) == pytest.approx(float(fs.targets[3]))
+    assert torch.equal(x, torch.from_numpy(normalize(fs.sample(3), mean, std)))  # bit-identical
+    batch = next(iter(torch.utils.data.DataLoader(ds, batch_size=3)))
+    assert batch[0].shape == (3, 3, 3, 66, 200)
+    assert torch.equal(batch[0][2], ds[2][0])
 
 
 def test_test_set_must_come_from_a_separate_recording(tmp_path):

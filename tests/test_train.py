@@ -127,10 +127,11 @@ def test_training_split_augments_train_only():
 
     model = build_model("cnn", input_hw=[32, 32])
     train, val, text = training_split(synthetic_logs(), model, augment=True, seed=0)
-    assert set(np.unique(train.shift)) == {0, config.BRIGHTNESS_DELTA, -config.BRIGHTNESS_DELTA}
-    assert set(np.unique(val.shift)) == {0}
-    assert not set(val.index[:, -1]) & set(train.index[:, -1])  # no twin of a val sample trained on
-    assert len(val) == round(0.15 * 60) and len(train) == 3 * (60 - len(val))
+    d = config.BRIGHTNESS_DELTA
+    assert train.photometric.shifts == (0, d, -d) and val.photometric is None
+    assert set(np.unique(train.shift)) == {0} and set(np.unique(val.shift)) == {0}
+    assert not set(val.index[:, -1]) & set(train.index[:, -1])
+    assert len(val) == round(0.15 * 60) and len(train) == 60 - len(val)  # drawn per epoch, not x3
     assert "brightness x3" in text and f"{len(train)} train / {len(val)} validation" in text
 
 
@@ -165,5 +166,8 @@ def test_profile_model_cfg_picks_the_input_size():
     assert profile_model_cfg("cnn_node", {"mode": "b"}, p)["input_hw"] == list(p.seq_input)
     assert profile_model_cfg("cnn_lstm", {"input_hw": [10, 20]}, p)["input_hw"] == [10, 20]
     paper = config.PROFILES["paper"]
-    assert hyperparameters("cnn", paper) == {"epochs": 15, "batch_size": 128, "lr": 1e-3}
-    assert hyperparameters("cnn_node", paper) == {"epochs": 100, "batch_size": 256, "lr": 1e-3}
+    levers = {"schedule": "constant", "weight_decay": 0.0, "patience": 0}
+    # the CNN's x3 brightness is drawn per epoch: 3 epochs now are one epoch of old
+    assert hyperparameters("cnn", paper) == {"epochs": 45, "batch_size": 128, "lr": 1e-3, **levers}
+    assert hyperparameters("cnn_node", paper) == {"epochs": 100, "batch_size": 256, "lr": 1e-3,
+                                                  **levers}

@@ -2,9 +2,11 @@
 
 Frames are stored once (``FrameSet.frames``, already resized to the model input); a sample is
 a row of ``FrameSet.index`` (T frame indices, oldest first) plus a brightness shift
-(``FrameSet.shift``, grey levels, 0 for the original). The paper's x3 augmentation adds, for
-every sample, a brighter (+BRIGHTNESS_DELTA) and a darker (-BRIGHTNESS_DELTA) copy that shares
-its frames. The one preprocessing chain, offline and live: :func:`to_real_format` (640x360 ->
+(``FrameSet.shift``, grey levels, 0 for the original). The paper's x3 brightness augmentation
+(original, +BRIGHTNESS_DELTA, -BRIGHTNESS_DELTA) is drawn per sample and epoch
+(:class:`Photometric`, ``FrameSet.photometric``) instead of storing three index rows per
+sample: the same augmentation in expectation at a third of the cost per epoch. The one
+preprocessing chain, offline and live: :func:`to_real_format` (640x360 ->
 rows 180:360 -> 224x224, as the authors made their real frames; other sizes: the same 32:9
 bottom band) -> :func:`resize_frame` -> :func:`normalize` (z-score with statistics of the
 training split).
@@ -19,6 +21,7 @@ import numpy as np
 
 from lib import config
 from lib.data.log import CAMERAS, DriveLog, parallel_map
+from lib.data.photometric import Photometric, describe_photometric, grey_luts
 from lib.errors import DataError
 
 MIN_STD = 1.0
@@ -138,6 +141,8 @@ class FrameSet:
     """(N,) int64 stamps of the frames."""
     sources: tuple = ()
     """Sources (bags / folders) of the logs, as resolved path strings."""
+    photometric: "Photometric | None" = None
+    """Augmentation drawn per sample and epoch by :class:`TorchFrames` (None: none)."""
 
     def __post_init__(self) -> None:
         if self.shift is None:
@@ -186,12 +191,16 @@ def sequence_index(stamps_ns: np.ndarray, group: np.ndarray, seq_len: int,
 
 
 def build_frameset(logs, size_hw, seq_len: int = 1, camera: str = "both", saturate: bool = True,
-                   augment: bool = False, max_gap: float = config.SEQ_MAX_GAP, *,
-                   threads: int | None = None, progress: bool = False) -> FrameSet:
+                   augment=False, max_gap: float = config.SEQ_MAX_GAP, *,
+                   threads: int | None = None, progress: bool = False,
+                   prepared: bool = False) -> FrameSet:
     """A FrameSet from DriveLogs: frames resized to ``size_hw``, samples of ``seq_len`` frames.
 
     Sequences are consecutive frames of one camera of one log; a gap longer than ``max_gap``
-    nominal frame periods (config.DT) breaks them. ``augment`` adds the x3 brightness samples.
+    nominal frame periods (config.DT) breaks them. ``augment`` (True: the paper's x3 brightness,
+    or a :class:`Photometric`) is drawn per sample and epoch by :class:`TorchFrames`.
+    ``prepared``: the logs' images are already at ``size_hw`` (the frame cache's logs,
+    :mod:`lib.data.framecache`) and are only gathered.
     """
     logs = [logs] if isinstance(logs, DriveLog) else list(logs)
     if not logs:
@@ -227,7 +236,14 @@ def build_frameset(logs, size_hw, seq_len: int = 1, camera: str = "both", satura
         except DataError as exc:
             raise DataError(f"{log.source}: frame {i}: {exc}") from None
 
-    parallel_map(convert, jobs, threads, desc="frames", progress=progress)
+    if prepared:
+        for (log, idx), start in zip(parts, starts):
+            if tuple(log.images.shape[1:3]) != size_hw:
+                raise DataError(f"{log.source}: prepared frames of {log.images.shape[1:3]}, "
+                                f"not {size_hw}")
+            frames[start:start + len(idx)] = log.images[idx]
+    else:
+        parallel_map(convert, jobs, threads, desc="frames", progress=progress)
     cat = (lambda key: np.concatenate([getattr(log, key)[idx] for log, idx in parts]))
     stamps, labels = cat("stamps_ns").astype(np.int64), cat("steering").astype(np.float32)
     if not np.all(np.isfinite(labels)):
@@ -248,17 +264,16 @@ def build_frameset(logs, size_hw, seq_len: int = 1, camera: str = "both", satura
                         f"gap > {max_gap} frame periods in {len(logs)} log(s)")
     d = config.BRIGHTNESS_DELTA
     shift = np.zeros(len(index), np.int16)
-    if augment:
-        shift = np.repeat(np.array([0, d, -d], np.int16), len(index))
-        index = np.tile(index, (3, 1))
+    photometric = (augment if isinstance(augment, Photometric)
+                   else Photometric(shifts=(0, d, -d)) if augment else None)
     names = sorted({str(r) for r in run})
     label_text = f"saturated to +-{config.STEER_LIMIT} rad" if saturate else "raw"
     desc = (f"{len(logs)} log(s) ({', '.join(names[:4])}{', ...' if len(names) > 4 else ''}); "
             f"camera {camera}; {n} frames {size_hw[1]}x{size_hw[0]}; {len(index)} samples of "
             f"{seq_len} frame(s); labels {label_text}"
-            f"{f'; brightness x3 (0, +{d}, -{d})' if augment else ''}")
+            f"{'; ' + describe_photometric(photometric) if photometric else ''}")
     sources = tuple(dict.fromkeys(str(Path(log.source).resolve()) for log in logs))
-    return FrameSet(frames, labels, index, cams, run, desc, shift, stamps, sources)
+    return FrameSet(frames, labels, index, cams, run, desc, shift, stamps, sources, photometric)
 
 
 def split_train_val(frameset: FrameSet, val_frac: float = 0.15, seed: int = 0
@@ -287,15 +302,21 @@ def split_train_val(frameset: FrameSet, val_frac: float = 0.15, seed: int = 0
 def zscore_stats(frameset: FrameSet) -> tuple[np.ndarray, np.ndarray]:
     """(mean (3,), std (3,)) float32 per BGR channel, grey levels, over the samples' inputs.
 
-    Every (frame, brightness shift) pair that some sample uses counts once; std is floored at
-    MIN_STD. Call it on the training split only.
+    Every (frame, brightness shift) pair that some sample uses counts once, the shifts of the
+    set's :class:`Photometric` included (each discrete shift with every sample: the statistics
+    of the x3 augmentation); std is floored at MIN_STD. Call it on the training split only.
     """
     if len(frameset) == 0:
         raise DataError("zscore_stats: empty frame set")
     hist = np.zeros((3, 256), np.float64)
     values = np.arange(256, dtype=np.float64)
-    for s in np.unique(frameset.shift):
-        used = np.unique(frameset.index[frameset.shift == s])
+    extra = frameset.photometric.values() if frameset.photometric else [0]
+    pairs = {}
+    for s0 in np.unique(frameset.shift):
+        for e in extra:
+            pairs.setdefault(int(s0) + e, []).append(frameset.index[frameset.shift == s0])
+    for s, parts in sorted(pairs.items()):
+        used = np.unique(np.concatenate(parts))
         h = np.zeros((3, 256), np.float64)
         for start in range(0, len(used), 256):
             chunk = frameset.frames[used[start:start + 256]]
@@ -347,22 +368,76 @@ except ImportError:  # pragma: no cover - torch is part of the environment
 
 
 class TorchFrames(_TorchDataset):
-    """A FrameSet as a torch Dataset: item m -> (x (T, 3, h, w) float32 z-scored, y float32 rad)."""
+    """A FrameSet as a torch Dataset: item m -> (x (T, 3, h, w) float32 z-scored, y float32 rad).
 
-    def __init__(self, frameset: FrameSet, mean: np.ndarray, std: np.ndarray):
+    Batches are fetched whole (``__getitems__``: one gather of the uint8 frames and one lookup
+    table per channel, the z-score folded in, bit-identical to :func:`normalize`), so an epoch
+    runs from memory without a per-item float conversion. ``photometric`` (default: the
+    frameset's) is drawn per sample and epoch from ``seed`` and the epoch set by
+    :meth:`set_epoch` (1-based; the trainer calls it), so a resumed run draws the same.
+    """
+
+    def __init__(self, frameset: FrameSet, mean: np.ndarray, std: np.ndarray,
+                 photometric: Photometric | None | bool = True, seed: int = 0):
         self.frameset = frameset
         self.mean = np.asarray(mean, np.float32)
         self.std = np.asarray(std, np.float32)
         self.targets = frameset.targets
+        self.photometric = (frameset.photometric if photometric is True
+                            else photometric or None)
+        self.seed = int(seed)
+        self._inv = (1.0 / self.std).reshape(3)
+        self._draws: dict | None = None
+        self.epoch = 0
+        self._base = self._zluts(grey_luts(np.zeros(1)))[0]
+
+    def set_epoch(self, epoch: int) -> None:
+        """Draw the photometric change of every sample for ``epoch`` (no-op without one)."""
+        self.epoch = int(epoch)
+        self._draws = (self.photometric.draw(len(self), self.seed, self.epoch)
+                       if self.photometric else None)
+
+    def _zluts(self, grey: np.ndarray) -> np.ndarray:
+        return (grey - self.mean.reshape(1, 3, 1)) * self._inv.reshape(1, 3, 1)
 
     def __len__(self) -> int:
         return len(self.frameset)
 
+    def batch(self, rows) -> np.ndarray:
+        """(B, T, 3, h, w) float32 inputs of samples ``rows``."""
+        rows = np.asarray(rows, np.int64).reshape(-1)
+        fs = self.frameset
+        u = fs.frames[fs.index[rows]]                      # (B, T, h, w, 3) uint8
+        out = np.empty((len(rows), u.shape[1], 3, *u.shape[2:4]), np.float32)
+        shift = fs.shift[rows].astype(np.float64)
+        if self.photometric and self._draws is None:
+            self.set_epoch(max(self.epoch, 1))
+        d = self._draws
+        if d is not None:
+            shift = shift + d["shift"][rows]
+        if d is not None and self.photometric.affine:
+            luts = self._zluts(grey_luts(shift, d["contrast"][rows], d["gain"][rows]))
+            groups = [(np.array([b]), luts[b]) for b in range(len(rows))]
+        else:
+            uniq, inv = np.unique(shift, return_inverse=True)
+            luts = [self._base if v == 0 else self._zluts(grey_luts([v]))[0] for v in uniq]
+            groups = [(np.flatnonzero(inv == k), luts[k]) for k in range(len(uniq))]
+        for sel, lut in groups:
+            for c in range(3):
+                out[sel, :, c] = lut[c][u[sel, ..., c]]
+        return out
+
+    def __getitems__(self, rows):
+        """The samples ``rows`` as (x, y) views of one batch (the default collate stacks them)."""
+        rows = [int(m) for m in rows]
+        x = torch.from_numpy(self.batch(rows))
+        y = torch.from_numpy(np.ascontiguousarray(self.targets[rows], np.float32))
+        return list(zip(x, y))
+
     def __getitem__(self, m: int):
-        x = normalize(self.frameset.sample(int(m)), self.mean, self.std)
-        return torch.from_numpy(x), torch.tensor(self.targets[int(m)], dtype=torch.float32)
+        return self.__getitems__([m])[0]
 
 
-__all__ = ["FrameSet", "TorchFrames", "brightness", "build_frameset", "check_separate",
+__all__ = ["FrameSet", "Photometric", "TorchFrames", "describe_photometric", "brightness", "build_frameset", "check_separate",
            "crop_box", "normalize", "resize_frame", "saturate_steering", "sequence_index",
            "split_train_val", "to_real_format", "zscore_stats"]

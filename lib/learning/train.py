@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import dataclasses
 import math
-import random
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -29,21 +29,23 @@ from torch.utils.data import DataLoader
 
 from lib import config
 from lib.data.dataset import FrameSet, TorchFrames, build_frameset, split_train_val, zscore_stats
-from lib.data.sources import load_logs
-from lib.errors import CheckpointError, ConfigError, DataError
+from lib.data.photometric import Photometric
+from lib.errors import ConfigError, DataError
 from lib.io import check_writable, output_lock
 from lib.learning.evaluate import metrics, predict_loader
+from lib.learning.levers import (check_schedule, lr_at, make_optimizer, plot_history,
+                                 split_by_time)
+from lib.learning.resume import (_fingerprint, _load_last, _resumed_best, _rng_states,
+                                 _set_rng_states, read_state)
 from lib.models import build_model
 from lib.models.checkpoint import (CROP_TEXT, LAST_SUFFIX, TRAIN_STATE_FORMAT, atomic_torch_save,
-                                   last_state_path, plain, read_checkpoint, safe_load,
-                                   save_checkpoint)
+                                   last_state_path, save_checkpoint)
 from lib.progress import tqdm
 
-__all__ = ["LAST_SUFFIX", "SEED_MAX", "TrainResult", "check_out", "fit", "last_state_path", "read_state", "train_model"]
+__all__ = ["LAST_SUFFIX", "SEED_MAX", "TrainResult", "check_out", "fit", "last_state_path",
+           "plot_history", "read_state", "train_model"]
 SEED_MAX = 2**32 - 1
 """Largest training seed (numpy's legacy seeding takes 32-bit seeds)."""
-_STATE_KEYS = ("fingerprint", "epoch", "model", "optimizer", "history", "best_val", "best_epoch",
-               "best_metrics", "rng")
 _META_KEYS = {"model_name", "model_cfg", "preprocess", "label_saturation", "data_description",
               "init", "profile"}
 
@@ -103,104 +105,18 @@ def _deterministic():
         torch.use_deterministic_algorithms(before, warn_only=warn)
 
 
-def _rng_states(loader_gen: torch.Generator) -> dict:
-    """Every RNG state a training epoch can touch, as tensors and plain values."""
-    np_state = np.random.get_state()
-    py_state = random.getstate()
-    return {"torch": torch.get_rng_state(), "loader": loader_gen.get_state(),
-            "numpy": [np_state[0], torch.from_numpy(np_state[1].astype(np.int64)), *map(plain, np_state[2:])],
-            "python": [py_state[0], list(py_state[1]), py_state[2]]}
+def _train_epoch(model, loader, optimizer, progress: bool, desc: str, lr_of=None) -> float:
+    """One pass of the optimizer over ``loader``; the sample-weighted mean training MSE, rad^2.
 
-
-def _set_rng_states(states: dict, loader_gen: torch.Generator) -> None:
-    """Restore the states saved by :func:`_rng_states`."""
-    torch.set_rng_state(states["torch"])
-    loader_gen.set_state(states["loader"])
-    name, keys, *rest = states["numpy"]
-    np.random.set_state((name, keys.numpy().astype(np.uint32), *rest))
-    version, internal, gauss = states["python"]
-    random.setstate((version, tuple(internal), gauss))
-
-
-def _fingerprint(model, meta: dict, lr, batch_size, seed, n_train, n_val) -> dict:
-    """What must match for a saved state to be continued (everything but the epoch count)."""
-    shapes = [list(p.shape) for p in model.state_dict().values()]
-    return plain({"model_name": meta["model_name"], "model_cfg": meta["model_cfg"],
-                  "preprocess": meta["preprocess"], "data_description": meta.get("data_description", ""),
-                  "init": meta.get("init", "scratch"), "lr": float(lr), "batch_size": int(batch_size),
-                  "seed": int(seed), "n_train": int(n_train), "n_val": int(n_val), "shapes": shapes})
-
-
-def _load_last(last: Path, fingerprint: dict) -> dict | None:
-    """The resumable state at ``last`` when it exists and belongs to ``fingerprint``, else None."""
-    if not last.exists():
-        return None
-    try:
-        state = read_state(last)
-    except CheckpointError as exc:
-        raise CheckpointError(f"{exc}; delete it or train with resume=False (--fresh)") from None
-    if state["fingerprint"] != fingerprint:
-        differ = sorted(k for k in fingerprint if state["fingerprint"].get(k) != fingerprint[k])
-        tqdm.write(f"{last}: saved for another configuration (differs in {', '.join(differ)}); "
-                   "starting afresh")
-        return None
-    return state
-
-
-def read_state(last) -> dict:
-    """The resumable training state at ``last`` (a CheckpointError when unusable)."""
-    state = safe_load(last)
-    if not isinstance(state, dict) or state.get("format") != TRAIN_STATE_FORMAT:
-        raise CheckpointError(f"{last}: not a racecar-il training state")
-    missing = [k for k in _STATE_KEYS if k not in state]
-    if missing or not isinstance(state["fingerprint"], dict) or not isinstance(state["history"], list):
-        raise CheckpointError(f"{last}: incomplete training state (lacks or mistypes "
-                              f"{', '.join(missing) or 'fingerprint/history'})")
-    return state
-
-
-def _same_run(ckpt: dict, state: dict) -> bool:
-    """True when the checkpoint was written by the run of the resumable ``state``.
-
-    Both carry a ``run_id``; files of older versions (no run id in either) count as one run when
-    the checkpoint's history is a non-empty prefix of the state's (wall times included).
+    ``lr_of(i)``: the learning rate of the epoch's batch i (None: leave it as it is).
     """
-    if state.get("run_id") or ckpt.get("run_id"):
-        return state.get("run_id") == ckpt.get("run_id")
-    hist = ckpt.get("history") or []
-    return 0 < len(hist) <= len(state["history"]) and state["history"][:len(hist)] == hist
-
-
-def _resumed_best(out: Path, last: Path, state: dict, model_name: str) -> tuple[bool, dict | None]:
-    """``(resume?, best weights)`` for a resumable ``state`` whose checkpoint is ``out``.
-
-    Resumes only into a checkpoint its own run wrote (:func:`_same_run`); a missing ``out``
-    after a best epoch means starting afresh (said on stdout); another run's checkpoint at
-    ``out`` is a CheckpointError, and the file is left untouched.
-    """
-    if not out.exists():
-        if state["best_epoch"]:
-            tqdm.write(f"{out}: missing, so {last.name} (its run's state) cannot be resumed; "
-                       "starting afresh")
-            return False, None
-        return True, None
-    try:
-        ckpt = read_checkpoint(out, model_name)
-    except CheckpointError as exc:
-        raise CheckpointError(f"{exc}; move it away or train with resume=False (--fresh)") from None
-    if not _same_run(ckpt, state):
-        raise CheckpointError(f"{out}: not written by the run saved in {last.name} (another run's "
-                              "checkpoint); refusing to resume into it: move one of them away or "
-                              "train with resume=False (--fresh)")
-    return True, (ckpt["state_dict"] if state["best_epoch"] else None)
-
-
-def _train_epoch(model, loader, optimizer, progress: bool, desc: str) -> float:
-    """One pass of Adam over ``loader``; the sample-weighted mean training MSE, rad^2."""
     model.train()
     total, count = 0.0, 0
-    for x, y in tqdm(loader, desc=desc, leave=False, nested=True,
-                     disable=not progress or len(loader) < 2):
+    for i, (x, y) in enumerate(tqdm(loader, desc=desc, leave=False, nested=True,
+                                    disable=not progress or len(loader) < 2)):
+        if lr_of is not None:
+            for group in optimizer.param_groups:
+                group["lr"] = lr_of(i)
         optimizer.zero_grad(set_to_none=True)
         pred = model(x).reshape(-1)
         loss = torch.nn.functional.mse_loss(pred, y.reshape(-1).to(pred.dtype))
@@ -245,8 +161,15 @@ def _begin(model, optimizer, loader_gen, out: Path, last: Path, fingerprint: dic
 
 def train_model(model: torch.nn.Module, train_set, val_set, *, epochs: int, batch_size: int,
                 lr: float, seed: int, out, resume: bool = True, progress: bool = True,
-                meta: dict) -> TrainResult:
+                meta: dict, schedule: str = "constant", weight_decay: float = 0.0,
+                patience: int = 0) -> TrainResult:
     """Train ``model`` (Adam, MSE) for ``epochs``; keep the best-validation checkpoint at ``out``.
+
+    Levers: ``schedule`` of the learning rate per step ("constant" | "cosine" | "onecycle",
+    :func:`lib.learning.levers.lr_at`, over ``epochs`` epochs); ``weight_decay`` > 0 trains
+    with AdamW; ``patience`` > 0 stops early after that many epochs without a better
+    validation loss. A training set with ``set_epoch`` (:class:`TorchFrames`) is told the
+    epoch before each one (its per-sample augmentation draws).
 
     ``meta`` holds the :func:`lib.models.checkpoint.save_checkpoint` fields (model_name, model_cfg,
     preprocess, and optionally label_saturation, data_description, init, profile). With
@@ -263,17 +186,28 @@ def train_model(model: torch.nn.Module, train_set, val_set, *, epochs: int, batc
         raise ConfigError(f"{out}: need epochs >= 1, batch_size >= 1, lr > 0 "
                           f"(got {epochs}, {batch_size}, {lr})")
     _check_seed(seed)
+    check_schedule(schedule)
+    if weight_decay < 0 or not isinstance(patience, (int, np.integer)) or patience < 0:
+        raise ConfigError(f"{out}: need weight_decay >= 0 and an integer patience >= 0 "
+                          f"(got {weight_decay}, {patience!r})")
+    levers = {k: v for k, v in (("schedule", schedule), ("weight_decay", float(weight_decay)),
+                                ("patience", int(patience)))
+              if v != {"schedule": "constant", "weight_decay": 0.0, "patience": 0}[k]}
+    if schedule != "constant":
+        levers["epochs"] = int(epochs)   # the schedule spans the epochs: another count, another run
     with output_lock(out, "checkpoint"):
         return _train_locked(model, train_set, val_set, epochs=epochs, batch_size=batch_size,
-                             lr=lr, seed=seed, out=out, resume=resume, progress=progress, meta=meta)
+                             lr=lr, seed=seed, out=out, resume=resume, progress=progress, meta=meta,
+                             levers=levers)
 
 
 def _train_locked(model, train_set, val_set, *, epochs, batch_size, lr, seed, out: Path, resume,
-                  progress, meta) -> TrainResult:
+                  progress, meta, levers) -> TrainResult:
     """:func:`train_model` once its arguments are checked and ``out`` is locked."""
     last = last_state_path(out)
-    fingerprint = _fingerprint(model, meta, lr, batch_size, seed, len(train_set), len(val_set))
-    optimizer = torch.optim.Adam(model.parameters(), lr=lr)
+    fingerprint = _fingerprint(model, meta, lr, batch_size, seed, len(train_set), len(val_set),
+                               levers)
+    optimizer = make_optimizer(model.parameters(), lr, levers.get("weight_decay", 0.0))
     loader_gen = config.torch_generator(seed, "train-loader")
     run = _begin(model, optimizer, loader_gen, out, last, fingerprint, seed, resume,
                  meta["model_name"])
@@ -282,6 +216,8 @@ def _train_locked(model, train_set, val_set, *, epochs, batch_size, lr, seed, ou
     train_loader = DataLoader(train_set, batch_size=batch_size, shuffle=True, generator=loader_gen,
                               num_workers=0, drop_last=drop_last)
     val_loader = DataLoader(val_set, batch_size=batch_size, shuffle=False, num_workers=0)
+    schedule, patience = levers.get("schedule", "constant"), levers.get("patience", 0)
+    steps = len(train_loader)
     if run.start > epochs:
         tqdm.write(f"{last}: already trained for {run.start} epochs (> {epochs} asked); returning "
                    "its best model (resume=False retrains)")
@@ -291,8 +227,17 @@ def _train_locked(model, train_set, val_set, *, epochs, batch_size, lr, seed, ou
         bar = tqdm(range(run.start + 1, epochs + 1), desc=f"train {name}",
                    initial=min(run.start, epochs), total=epochs, unit="epoch", disable=not progress)
         for epoch in bar:
+            if patience and run.best_epoch and epoch - 1 - run.best_epoch >= patience:
+                tqdm.write(f"{out.name}: early stop after epoch {epoch - 1} (best {run.best_epoch}, "
+                           f"patience {patience})")
+                break
             t0 = time.perf_counter()
-            train_loss = _train_epoch(model, train_loader, optimizer, progress, f"epoch {epoch}")
+            if hasattr(train_set, "set_epoch"):
+                train_set.set_epoch(epoch)
+            lr_of = (None if schedule == "constant" else
+                     (lambda i, e=epoch: lr_at(schedule, lr, (e - 1) * steps + i, epochs * steps)))
+            train_loss = _train_epoch(model, train_loader, optimizer, progress, f"epoch {epoch}",
+                                      lr_of)
             m = metrics(*predict_loader(model, val_loader))
             run.history.append({"epoch": epoch, "train_loss": train_loss, "val_loss": m["mse"],
                                 "seconds": time.perf_counter() - t0})
@@ -322,30 +267,18 @@ def _train_locked(model, train_set, val_set, *, epochs, batch_size, lr, seed, ou
                        last_state=last, epochs_run=epochs_run, resumed_from=run.start)
 
 
-def plot_history(history: list[dict], title: str = ""):
-    """Training and validation MSE (rad^2, log scale) against the epoch: a matplotlib Figure."""
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(6, 3.5))
-    ax = fig.subplots()
-    epochs = [h["epoch"] for h in history]
-    ax.plot(epochs, [h["train_loss"] for h in history], "o-", label="train")
-    ax.plot(epochs, [h["val_loss"] for h in history], "s-", label="validation")
-    ax.set_yscale("log")
-    ax.set_xlabel("epoch")
-    ax.set_ylabel("MSE (rad²)")
-    ax.set_title(title or "loss history")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    return fig
-
-
 def hyperparameters(model_name: str, profile: config.Profile) -> dict:
-    """Epochs, batch size and learning rate of ``model_name`` in ``profile``."""
+    """Epochs, batch size, learning rate and the recipe levers of ``model_name`` in ``profile``.
+
+    The CNN's epochs are 3 x ``cnn_epochs``: its x3 brightness is drawn per sample and epoch,
+    so one epoch of old (every sample in three brightnesses) is three epochs now, at the same
+    cost and the same number of steps.
+    """
     cnn = model_name == "cnn"
-    return {"epochs": profile.cnn_epochs if cnn else profile.seq_epochs,
-            "batch_size": profile.cnn_batch if cnn else profile.seq_batch, "lr": profile.lr}
+    return {"epochs": 3 * profile.cnn_epochs if cnn else profile.seq_epochs,
+            "batch_size": profile.cnn_batch if cnn else profile.seq_batch, "lr": profile.lr,
+            "schedule": profile.lr_schedule, "weight_decay": profile.weight_decay,
+            "patience": profile.patience}
 
 
 def profile_model_cfg(model_name: str, model_cfg: dict | None, profile: config.Profile) -> dict:
@@ -366,60 +299,91 @@ def profile_model_cfg(model_name: str, model_cfg: dict | None, profile: config.P
     return cfg
 
 
-def training_split(data, model, camera: str = "both", augment: bool = False, seed: int = 0,
-                   progress: bool = False):
+def photometric_of(profile: config.Profile) -> Photometric:
+    """The profile's augmentation: the x3 brightness plus its ``jitter`` ranges."""
+    b, c, k = (float(v) for v in profile.jitter)
+    d = config.BRIGHTNESS_DELTA
+    return Photometric(shifts=(0, d, -d), brightness=b, contrast=c, colour=k)
+
+
+def training_split(data, model, camera: str = "both", augment=False, seed: int = 0,
+                   progress: bool = False, split: str = "random"):
     """(train FrameSet, val FrameSet, description) for ``model`` from DriveLogs or a FrameSet.
 
-    The split is 85/15 by sample, seeded; brightness twins stay on one side, and the
-    validation side keeps the original frames only (it measures what a test set would).
+    ``split`` "random": 85/15 by sample, seeded; "time": the last 15 % of every run's time is
+    validation (:func:`lib.learning.levers.split_by_time`). ``augment`` (True or a
+    :class:`Photometric`) is drawn on the training side only; the validation side keeps the
+    original frames (it measures what a test set would).
     """
     if isinstance(data, FrameSet):
         fs = data
         if tuple(fs.frames.shape[1:3]) != tuple(model.input_hw) or fs.seq_len != model.seq_len:
             raise DataError(f"frameset of {fs.seq_len} x {fs.frames.shape[1:3]} frames does not fit "
                             f"the model's {model.seq_len} x {tuple(model.input_hw)}")
+        if augment:
+            fs = dataclasses.replace(fs, photometric=augment if isinstance(augment, Photometric)
+                                     else photometric_of(config.get_profile("paper")))
     else:
         fs = build_frameset(data, model.input_hw, seq_len=model.seq_len, camera=camera,
                             saturate=True, augment=augment, progress=progress)
-    train, val = split_train_val(fs, seed=seed)
-    val = val.subset(np.flatnonzero(val.shift == 0), val.description)
-    text = (f"{fs.description}; seeded split (seed {seed}): {len(train)} train / {len(val)} "
-            "validation samples")
+    if split not in ("random", "time"):
+        raise ConfigError(f"validation split {split!r}: choose random or time")
+    train, val = split_train_val(fs, seed=seed) if split == "random" else split_by_time(fs)
+    val = dataclasses.replace(val.subset(np.flatnonzero(val.shift == 0), val.description),
+                              photometric=None)
+    how = f"seeded split (seed {seed})" if split == "random" else "split by time (last 15 %)"
+    text = f"{fs.description}; {how}: {len(train)} train / {len(val)} validation samples"
     return train, val, text
 
 
 def fit(model_name: str, model_cfg: dict | None, data, profile: config.Profile | str | None,
-        out, *, camera: str = "both", augment: bool | None = None, epochs: int | None = None,
+        out, *, camera: str = "both", augment=None, epochs: int | None = None,
         batch_size: int | None = None, lr: float | None = None, seed: int | None = None,
-        resume: bool = True, progress: bool = True, topics: dict | None = None) -> TrainResult:
+        resume: bool = True, progress: bool = True, topics: dict | None = None,
+        **levers) -> TrainResult:
     """Train ``model_name`` on ``data`` (paths, DriveLogs or a FrameSet) and save it at ``out``.
 
     Builds the frameset at the model's input size and sequence length (labels saturated to
-    +-STEER_LIMIT; ``augment`` defaults to the paper's x3 brightness for "cnn" only, applied
-    to the training split alone), splits 85/15 with the profile's seed, takes the z-score
-    statistics of the training split, and trains with the profile's hyper-parameters (each
-    overridable). Real folders given as paths are capped at ``profile.real_max_frames`` per
-    camera; ``topics`` (image_topic, steering_topic, max_skew_s) say how bags are read.
+    +-STEER_LIMIT; real folders and bags given as paths go through the frame cache,
+    :mod:`lib.data.framecache`); ``augment`` defaults to the paper's x3 brightness (plus the
+    profile's ``jitter``) for "cnn", and for the sequence models when ``profile.seq_augment``,
+    drawn per sample and epoch on the training split alone. Splits by ``profile.val_split``
+    with the profile's seed, takes the z-score statistics of the training split, and trains
+    with the profile's hyper-parameters and levers (each overridable: epochs, batch_size, lr,
+    and ``levers`` schedule, weight_decay, patience). Real folders given as paths are capped at
+    ``profile.real_max_frames`` per camera; ``topics`` (image_topic, steering_topic, max_skew_s)
+    say how bags are read.
     """
     out = check_out(out)  # before any work: a bad output path fails in a second, not an epoch
     if not isinstance(profile, config.Profile):
         profile = config.get_profile(profile)
     seed = _check_seed(profile.seed if seed is None else seed)
     hp = hyperparameters(model_name, profile)
-    hp.update({k: v for k, v in (("epochs", epochs), ("batch_size", batch_size), ("lr", lr))
-               if v is not None})
+    unknown = set(levers) - {"schedule", "weight_decay", "patience"}
+    if unknown:
+        raise ConfigError(f"fit: unknown keyword(s) {', '.join(sorted(unknown))}")
+    hp.update({k: v for k, v in (("epochs", epochs), ("batch_size", batch_size), ("lr", lr),
+                                 *levers.items()) if v is not None})
     cfg = profile_model_cfg(model_name, model_cfg, profile)
     with output_lock(out, "checkpoint"), config.torch_threads(profile.threads):
         config.seed_everything(seed)
         model = build_model(model_name, **cfg)
-        augment = (model_name == "cnn") if augment is None else augment
-        logs = load_logs(data, camera, progress, profile.real_max_frames, **(topics or {}))
-        train_fs, val_fs, description = training_split(logs, model, camera, augment, seed, progress)
+        if augment is None:
+            augment = model_name == "cnn" or profile.seq_augment
+        if augment is True:
+            augment = photometric_of(profile)
+        from lib.data.framecache import cached_frameset  # lib.data, imported when needed
+        fs = cached_frameset(data, model.input_hw, model.seq_len, camera, augment=augment,
+                             max_frames=profile.real_max_frames, topics=topics,
+                             progress=progress)
+        train_fs, val_fs, description = training_split(fs, model, camera, False, seed, progress,
+                                                       profile.val_split)
         mean, std = zscore_stats(train_fs)
         meta = {"model_name": model_name, "model_cfg": model.cfg,
                 "preprocess": {"input_hw": list(model.input_hw), "mean": mean, "std": std,
                                "crop": CROP_TEXT, "seq_len": model.seq_len},
                 "label_saturation": config.STEER_LIMIT, "data_description": description,
                 "init": model.init, "profile": config.profile_dict(profile)}
-        return train_model(model, TorchFrames(train_fs, mean, std), TorchFrames(val_fs, mean, std),
-                           seed=seed, out=out, resume=resume, progress=progress, meta=meta, **hp)
+        return train_model(model, TorchFrames(train_fs, mean, std, seed=seed),
+                           TorchFrames(val_fs, mean, std), seed=seed, out=out, resume=resume,
+                           progress=progress, meta=meta, **hp)
