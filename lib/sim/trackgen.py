@@ -23,7 +23,7 @@ import numpy as np
 
 from lib import config
 from lib.errors import ConfigError, TrackError
-from lib.sim.track import Track
+from lib.sim.track import Track, load_track
 
 AXIS_RANGE = (2.2, 4.2)
 """Range of the ellipse's semi-axes, m."""
@@ -80,6 +80,12 @@ def random_tracks(n: int, seed: int, **kwargs) -> list[Track]:
         raise ConfigError(f"random_tracks n {n!r}: must be an integer in 0..1000")
     seeds = [int(config.make_rng(int(seed), "trackgen-set", i).integers(0, 2**31)) for i in range(n)]
     return [random_track(s, name=f"random-{int(seed)}-{i}", **kwargs) for i, s in enumerate(seeds)]
+
+
+def resolve_track(track) -> Track:
+    """A Track from a Track, a built-in name, a track file path or ``"random:SEED"``."""
+    spec = track_spec(track) if isinstance(track, str) else track
+    return spec if isinstance(spec, Track) else load_track(spec)
 
 
 def track_spec(text: str) -> Track | str:

@@ -20,7 +20,7 @@ from lib.control import make_controller
 from lib.control.pd import PDController
 from lib.io import file_digest
 from lib.sim.car import PHYSICS_HZ
-from lib.sim.track import load_track
+from lib.sim.trackgen import resolve_track
 from lib.sim.world import run_closed_loop
 from lib.study.executor import map_jobs
 from lib.study.timing import policy_latency_ms
@@ -73,7 +73,7 @@ def run_one(spec, cond: Condition, track: str = "paper", laps: int = 1,
             latency_ms: float = config.PD_LATENCY_MS, actuation_ms: float = config.ACTUATION_MS,
             seed: int = 0, keep_frames: int = 0):
     """One closed-loop run of ``spec`` in ``cond``; returns the simulator's RunResult."""
-    trk = load_track(track)
+    trk = resolve_track(track)     # a name, a path or random:SEED
     controller = build_controller(spec, trk, seed, cond.speed)
     with config.torch_threads(1):   # one run per core: a model policy runs on one thread
         return run_closed_loop(controller, track=trk, speed=cond.speed, laps=laps,

@@ -240,3 +240,37 @@ def shadow_expert(trace: dict, label: str = "learner", train_max: float | None =
     ax2.grid(alpha=0.3)
     fig.tight_layout()
     return fig
+
+
+def dagger_progress(runs: dict[str, list[dict]]):
+    """DAgger's closed-loop success against the expert labels used, per model and speed.
+
+    ``runs``: {model label: the rows of :func:`lib.study.dagger.run_dagger`}; each point is one
+    iteration (iteration 0 = behaviour cloning) with its 95 % Wilson interval; a second panel
+    shows the test MSE (rad², log scale).
+    """
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 4))
+    for label, rows in runs.items():
+        labels = [r["expert_labels"] for r in rows]
+        for v, marker in zip(config.SPEEDS, ("o", "s")):
+            key = f"success_{v:g}"
+            if key not in rows[0]:
+                continue
+            y = np.array([100 * r[key] for r in rows])
+            ci = np.array([[100 * r[f"{key}_ci95"][0], 100 * r[f"{key}_ci95"][1]] for r in rows])
+            ax.errorbar(labels, y, yerr=[y - ci[:, 0], ci[:, 1] - y], marker=marker, capsize=3,
+                        label=f"{label}, {v:g} m/s")
+        bx.plot(labels, [r["test_mse"] for r in rows], marker="o", label=label)
+    ax.set_xlabel("expert labels used (frames)")
+    ax.set_ylabel("runs completing every lap (%)")
+    ax.set_ylim(-5, 105)
+    ax.set_title("closed loop, with 95 % Wilson intervals")
+    bx.set_xlabel("expert labels used (frames)")
+    bx.set_ylabel("test MSE (rad²)")
+    bx.set_yscale("log")
+    bx.set_title("offline: the PD test run (left lens)")
+    for a in (ax, bx):
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,114 @@
+"""Notebook 05's comparisons: DAgger against behaviour cloning, enrichment and DART on one budget
+of expert labels, and every model on tracks it never trained on.
+
+Each row comes from a checkpoint evaluated here (:func:`lib.study.dagger.evaluate_iteration`:
+offline MSE on the PD test set, closed-loop success at 0.6 and 1.2 m/s with 95 % Wilson
+intervals), so the tables of the notebook are measured, never typed.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from lib import config
+from lib.config import Profile, get_profile
+from lib.learning.train import fit
+from lib.study import dagger_rollout as ro
+from lib.study.dagger import evaluate_iteration, iteration_checkpoint, run_dir_for
+from lib.study.grids import aggregate, closed_loop_grid, conditions
+from lib.study.recording import ensure_datasets
+from lib.study.timing import policy_latency_ms
+from lib.study.zoo import ensure, recipe
+
+ENRICHED = {"cnn_lstm": "cnn_lstm_sim", "cnn": None, "cnn_node": "cnn_node_rk4_sim"}
+"""The zoo recipe of each model trained on the paper's enriched set (None: the model has none)."""
+UNSEEN_TRACKS = ("oval", "kidney")
+"""Built-in tracks no training set or rollout of the notebooks drives on."""
+
+
+def _success(row: dict) -> dict:
+    """The success columns of an :func:`evaluate_iteration` row."""
+    out = {}
+    for v in config.SPEEDS:
+        tag = f"{v:g}"
+        if f"success_{tag}" in row:
+            lo, hi = row[f"success_{tag}_ci95"]
+            out[f"full_runs_{tag}_%"] = round(100 * row[f"success_{tag}"], 1)
+            out[f"ci95_{tag}_%"] = f"{100 * lo:.0f}-{100 * hi:.0f}"
+    return out
+
+
+def train_dart(model: str, frames: int, out, profile: Profile | None = None,
+               camera: str = "left", workers: int = 2) -> Path:
+    """Record ``frames`` DART labels (the PD with noise on its executed command) and train
+    ``model`` on the PD training set plus them, like a DAgger iteration's retrain."""
+    p = profile or get_profile()
+    out = Path(out)
+    bags = ro.record_dart_set(out.with_suffix(".dart"), frames, p, workers=workers)
+    base = ensure_datasets(p)["pd_train"]
+    fit(model, {}, [*base, *bags], p, out, camera=camera, epochs=p.dagger_epochs or None,
+        progress=False)
+    return out
+
+
+def method_rows(model: str, dagger_rows: list[dict], out, profile: Profile | None = None,
+                workers: int = 2) -> list[dict]:
+    """One row per method for ``model``: behaviour cloning (DAgger's iteration 0), the paper's
+    enrichment (person-like laps both ways, when the model has that recipe), DART with DAgger's
+    number of added labels, and DAgger's last iteration."""
+    p = profile or get_profile()
+    run_dir = run_dir_for(out)
+    base_labels = dagger_rows[0]["expert_labels"]
+    added = dagger_rows[-1]["frames_added_total"]
+    rows = [{"method": "behaviour cloning", "labels": base_labels, **_pick(dagger_rows[0])}]
+    if ENRICHED.get(model):
+        key = ENRICHED[model]
+        ckpt = ensure(key, p, progress=False).checkpoint
+        r = evaluate_iteration(ckpt, p, f"enriched-{key}", workers)
+        extra = sum(getattr(p, "human_frames") for s in recipe(key).sets if s.startswith("human"))
+        rows.append({"method": "enrichment (person-like laps)", "labels": base_labels + extra,
+                     **_pick(r)})
+    dart = train_dart(model, added, run_dir / "dart.pt", p, workers=workers)
+    rows.append({"method": "DART (noisy PD)", "labels": base_labels + added,
+                 **_pick(evaluate_iteration(dart, p, f"dart-{run_dir.name}", workers))})
+    rows.append({"method": f"DAgger ({len(dagger_rows) - 1} iterations)",
+                 "labels": dagger_rows[-1]["expert_labels"], **_pick(dagger_rows[-1])})
+    return [{"model": model, **r} for r in rows]
+
+
+def _pick(row: dict) -> dict:
+    """Test MSE and success columns of an evaluation row."""
+    return {"test_mse_rad2": row["test_mse"], **_success(row)}
+
+
+def unseen_tracks(profile: Profile | None = None, n_random: int = 1) -> list[str]:
+    """The generalisation tracks: the built-in ones no data set uses, plus ``n_random`` random
+    tracks with seeds of their own (never those of DAgger's rollouts)."""
+    p = profile or get_profile()
+    seeds = [int(config.make_rng(p.seed, "unseen-tracks", i).integers(0, 2**31))
+             for i in range(n_random)]
+    return [*UNSEEN_TRACKS, *(f"random:{s}" for s in seeds)]
+
+
+def generalisation_rows(checkpoints: dict, tracks: list[str], profile: Profile | None = None,
+                        laps: int = 3, workers: int = 2) -> list[dict]:
+    """Closed-loop success of each ``{label: checkpoint}`` on each track: both directions, both
+    speeds, the profile's first start, varied lighting, ``laps`` laps a run."""
+    p = profile or get_profile()
+    conds = conditions(p, speeds=config.SPEEDS, starts=p.starts[:1], lightings=("varied",))
+    rows = []
+    for label, ckpt in checkpoints.items():
+        lat = round(policy_latency_ms(ckpt)["mean_ms"], 1)
+        for track in tracks:
+            grid = closed_loop_grid(f"model:{ckpt}", f"{label}@{track}", conds, p, track=track,
+                                    laps=laps, latency_ms=lat, workers=workers, progress=False)
+            for agg in aggregate(grid, by=("speed",)):
+                rows.append({"model": label, "track": track, "speed": agg["speed"],
+                             "runs": agg["runs"], "full_runs": agg["full_runs"],
+                             "ci95_%": f"{100 * agg['full_ci95_lo']:.0f}-{100 * agg['full_ci95_hi']:.0f}",
+                             "laps_mean": agg["laps_mean"], "mean_abs_cte_m": agg["mean_abs_cte_m"]})
+    return rows
+
+
+def behaviour_cloning_checkpoint(out) -> Path:
+    """DAgger's iteration-0 checkpoint of the run writing ``out`` (behaviour cloning)."""
+    return iteration_checkpoint(run_dir_for(out), 0)
