@@ -146,3 +146,28 @@ def test_photometric_keeps_identity_and_jitters():
     assert x.min() >= 0 and x.max() <= 255 and not np.array_equal(x, ident.batch(np.arange(6)))
     jit.set_epoch(2)
     assert not np.array_equal(x, jit.batch(np.arange(6)))  # drawn anew each epoch
+
+
+def test_seed_rows_mean_and_spread(tmp_path, monkeypatch):
+    from types import SimpleNamespace
+
+    from lib.study import protocol, zoo
+
+    p = config.PROFILES["smoke"]
+    assert zoo.checkpoint_path("cnn_lstm_real", p, 0) == zoo.checkpoint_path("cnn_lstm_real", p)
+    assert zoo.checkpoint_path("cnn_lstm_real", p, 2).name == "cnn_lstm_real-seed2.pt"
+    calls = []
+    monkeypatch.setattr(zoo, "ensure", lambda key, profile, root, progress, seed: calls.append(
+        (key, seed)) or SimpleNamespace(history=[{"seconds": 10.0}]))
+    scores = {0: 1e-3, 1: 2e-3, 2: 3e-3}
+
+    def fake_eval(path, data, key, camera, cap):
+        seed = int(path.stem.split("seed")[-1]) if "seed" in path.stem else 0
+        return {"mse": scores[seed] * (2 if key == "crossday" else 1), "within_5deg": 90.0}
+
+    monkeypatch.setattr(protocol, "evaluate_cached", fake_eval)
+    rows = protocol.seed_rows({"CNN-LSTM": "cnn_lstm_real"}, tmp_path, p, seeds=(0, 1, 2))
+    assert calls == [("cnn_lstm_real", s) for s in (0, 1, 2)]
+    r = rows[0]
+    assert r["mse_rad2 (mean)"] == pytest.approx(2e-3) and r["mse_rad2 (std)"] == pytest.approx(1e-3)
+    assert r["october/test (mean)"] == pytest.approx(2.0) and r["train_s (all seeds)"] == 30.0

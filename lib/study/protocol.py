@@ -133,3 +133,39 @@ def offline_row(name: str, path, data, key: str, camera: str = "left") -> dict:
             "within_5deg_%": m["within_5deg"], "n": m["n"],
             "mean_abs_dpred_rad": float(np.mean(np.abs(np.diff(m["pred"])))),
             "mean_abs_dlabel_rad": float(np.mean(np.abs(np.diff(m["true"]))))}
+
+
+def seed_rows(keys: dict, root: Path, profile: config.Profile, seeds=(0, 1, 2),
+              progress: bool = False) -> list[dict]:
+    """Table I rows as mean and spread over ``seeds``: ``keys`` maps a row name to a zoo key.
+
+    Each seed's model is trained (or loaded) by :func:`lib.study.zoo.ensure` (the profile's
+    seed is the main checkpoint; others go beside it as ``<key>-seed<k>.pt``) and scored on
+    the test folder (both lenses) and the October folder (left lens). A row gives the mean,
+    the sample standard deviation and the min-max of the test MSE, the mean within-5-degree
+    share, the October/test ratio and the training seconds summed over the seeds.
+    """
+    from lib.study import zoo  # the zoo trains; the protocol only scores (no import cycle)
+
+    paths = real_paths(root)
+    cap = profile.real_max_frames
+    rows = []
+    for name, key in keys.items():
+        mse, within, other, secs = [], [], [], 0.0
+        for seed in seeds:
+            res = zoo.ensure(key, profile, root, progress, seed=seed)
+            secs += sum(h["seconds"] for h in res.history)
+            path = zoo.checkpoint_path(key, profile, seed)
+            t = evaluate_cached(path, [paths["test"]], "test-both", "both", cap)
+            o = evaluate_cached(path, [paths["crossday"]], "crossday", "left", cap)
+            mse.append(t["mse"]), within.append(t["within_5deg"]), other.append(o["mse"])
+        a = np.asarray(mse)
+        rows.append({"model": name, "data": "test, both lenses", "seeds": len(seeds),
+                     "mse_rad2 (mean)": float(a.mean()),
+                     "mse_rad2 (std)": float(a.std(ddof=1)) if len(a) > 1 else 0.0,
+                     "mse_rad2 (min-max)": f"{a.min():.3e}-{a.max():.3e}",
+                     "within_5deg_% (mean)": float(np.mean(within)),
+                     "october/test (mean)": float(np.mean(np.asarray(other) / a)),
+                     "train_s (all seeds)": secs})
+    return rows
+

@@ -80,17 +80,19 @@ RECIPES = {
 """Every named model of the notebooks."""
 
 
-def checkpoint_path(key: str, profile: Profile | None = None) -> Path:
+def checkpoint_path(key: str, profile: Profile | None = None, seed: int | None = None) -> Path:
     """Where the model ``key`` of ``profile`` is kept: runs/<profile>/<key>.pt.
 
     Models trained on simulated data go under runs/<profile>/sim-<data version>/, so that
-    re-recorded data sets (another simulator or controller) train new models.
+    re-recorded data sets (another simulator or controller) train new models. A ``seed`` other
+    than the profile's goes to ``<key>-seed<seed>.pt`` (the profile's seed is the main model).
     """
     profile = profile or get_profile()
     folder = config.runs_dir() / profile.name
     if recipe(key).data == "sim":
         folder = folder / f"sim-{data_version(profile)}"
-    return folder / f"{key}.pt"
+    tag = "" if seed is None or seed == profile.seed else f"-seed{int(seed)}"
+    return folder / f"{key}{tag}.pt"
 
 
 def recipe(key: str) -> Recipe:
@@ -116,13 +118,14 @@ def training_data(r: Recipe, profile: Profile, real_root: Path | None = None,
 
 
 def ensure(key: str, profile: Profile | None = None, real_root: Path | None = None,
-           progress: bool = True):
-    """Train (or load, or resume) the model ``key``; returns lib.learning.train's TrainResult."""
+           progress: bool = True, seed: int | None = None):
+    """Train (or load, or resume) the model ``key`` (with ``seed``, default the profile's);
+    returns lib.learning.train's TrainResult."""
     profile = profile or get_profile()
     r = recipe(key)
     data = training_data(r, profile, real_root)
-    result = fit(r.model, dict(r.cfg), data, profile, checkpoint_path(key, profile),
-                 camera=r.camera, progress=progress)
+    result = fit(r.model, dict(r.cfg), data, profile, checkpoint_path(key, profile, seed),
+                 camera=r.camera, progress=progress, seed=seed)
     cache.count("models", hit=not result.epochs_run)   # trained (or resumed) now, or loaded
     return result
 
