@@ -180,3 +180,51 @@ def fit_person_driver(real: dict | None = None, seconds: float = 25.0, seed: int
 if __name__ == "__main__":
     fit = fit_person_driver()
     print(json.dumps({k: fit[k] for k in ("params", "sim", "real", "score")}, indent=1))
+
+
+SET_KINDS = {"pd_train": "pd", "pd_test": "pd", "human_ccw": "person", "human_cw": "person"}
+"""Which expert drove each recorded set of :func:`lib.study.recording.record_specs`."""
+
+
+def left_labels(logs) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(stamps s, labels rad) of the left lens of each DriveLog (one run each)."""
+    out = []
+    for lg in logs:
+        keep = lg.camera == "left"
+        out.append((lg.stamps_ns[keep] / 1e9, np.asarray(lg.steering[keep], float)))
+    return out
+
+
+def label_rows(sets: dict, real: dict) -> list[dict]:
+    """The label statistics of the recorded sets ``{set name: [DriveLogs]}`` (left lens, runs
+    pooled frame-weighted) beside the real training run of the same expert, with issue 12's
+    goal check (mean abs rate within 0.7-1.4x, |delta ac(0.2 s)| <= 0.08)."""
+    rows = []
+    for kind in KINDS:
+        if kind in real:
+            r = real[kind]
+            rows.append({"expert": kind, "data": f"real ({r['folder']})", "n": r["n"],
+                         "rate_rad_s": r["mean_abs_rate"], "ac_0.2s": r["ac_0.2s"],
+                         "std_rad": r["std"], "share_gt_0.2rad": r["big_share"], "goal": ""})
+        for name, logs in sets.items():
+            if SET_KINDS.get(name) != kind:
+                continue
+            s = pool_stats([label_stats(t, u) for t, u in left_labels(logs) if len(t) > 5])
+            goal = goal_check(s, real[kind])["ok"] if kind in real else None
+            rows.append({"expert": kind, "data": f"simulated {name}", "n": s["n"],
+                         "rate_rad_s": s["mean_abs_rate"], "ac_0.2s": s["ac_0.2s"],
+                         "std_rad": s["std"], "share_gt_0.2rad": s["big_share"],
+                         "goal": "" if goal is None else ("met" if goal else "missed")})
+    return rows
+
+
+def real_label_traces(root=None) -> dict:
+    """{"pd" | "person": (stamps s, labels rad)} of the real training runs' left lens."""
+    root = Path(root) if root is not None else config.real_data_root()
+    if root is None:
+        return {}
+    out = {}
+    for kind, rel in zip(KINDS, config.REAL_TRAIN_DIRS):
+        rows = scan_real_folder(root / rel, "left")
+        out[kind] = (rows.stamps_ns / 1e9, np.asarray(rows.steering, float))
+    return out

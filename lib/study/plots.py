@@ -274,3 +274,29 @@ def dagger_progress(runs: dict[str, list[dict]]):
         a.legend(fontsize=8)
     fig.tight_layout()
     return fig
+
+
+def label_traces(real: dict, sim: dict, seconds: float = 20.0):
+    """Steering labels over ``seconds`` of each expert: real training run against simulated set.
+
+    ``real`` and ``sim``: {"pd" | "person": (stamps s, labels rad)}; each trace starts at 0 s.
+    Labels are clipped to the steering limit, as for training.
+    """
+    kinds = [k for k in ("pd", "person") if k in real or k in sim]
+    fig, axes = plt.subplots(len(kinds), 1, figsize=(11, 2.6 * len(kinds)), squeeze=False)
+    for ax, kind in zip(axes[:, 0], kinds):
+        for source, (data, colour) in {"real": (real, "k"), "simulated": (sim, "tab:red")}.items():
+            if kind not in data:
+                continue
+            t, u = data[kind]
+            t = np.asarray(t) - t[0]
+            keep = t <= seconds
+            ax.plot(t[keep], np.clip(u[keep], -config.STEER_LIMIT, config.STEER_LIMIT),
+                    color=colour, lw=1.0, marker=".", ms=2, label=source)
+        ax.set_title({"pd": "the authors' PD", "person": "a person (real) / the person-like driver"}[kind])
+        ax.set_ylabel("steering label (rad)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="upper right")
+    axes[-1, 0].set_xlabel("time since the start of the run (s)")
+    fig.tight_layout()
+    return fig
