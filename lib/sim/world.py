@@ -209,10 +209,12 @@ class World:
         return self.camera, self.lighting, self._noise
 
     def render(self, lens: str = "left", stream: str | None = None) -> np.ndarray:
-        """The ``lens`` view of the car's current pose, noise from ``stream`` (default: the lens's)."""
+        """The ``lens`` view of the car's current pose, noise from ``stream`` (default: the lens's),
+        motion-blurred at the car's speed."""
         cam, light, noise = self._vision()
         st = self.state
-        return cam.render(st.x, st.y, st.yaw, lens=lens, lighting=light, rng=noise[stream or lens])
+        return cam.render(st.x, st.y, st.yaw, lens=lens, lighting=light, rng=noise[stream or lens],
+                          speed=abs(st.v))
 
     # --- the run --------------------------------------------------------------------------
     def reset(self) -> Observation:
