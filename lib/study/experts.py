@@ -47,14 +47,8 @@ FIT_GRID = {"deadband": (0.03, 0.05, 0.072), "gain": (1.15, 1.3), "lookahead_tim
 
 def real_label_stats(root=None) -> dict:
     """{"pd": stats, "person": stats} of the real training folders' left lens (None: no data)."""
-    root = Path(root) if root is not None else config.real_data_root()
-    if root is None:
-        return {}
-    out = {}
-    for kind, rel in zip(KINDS, config.REAL_TRAIN_DIRS):
-        rows = scan_real_folder(root / rel, "left")
-        out[kind] = {**label_stats(rows.stamps_ns / 1e9, rows.steering), "folder": Path(rel).name}
-    return out
+    return {kind: {**label_stats(t, u), "folder": Path(rel).name}
+            for (kind, (t, u)), rel in zip(real_label_traces(root).items(), config.REAL_TRAIN_DIRS)}
 
 
 def paired_labels(trace: dict, max_skew_s: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
