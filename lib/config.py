@@ -256,6 +256,10 @@ class Profile:
     """Laps of each closed-loop evaluation run of a DAgger iteration (0.6 and 1.2 m/s)."""
     dart_noise_rad: float = 0.05
     """Std of DART's Gaussian noise on the PD's executed command, rad (~2.9 degrees)."""
+    unseen_laps: int = 3
+    """Laps of each generalisation run on tracks no model trained on (notebook 05)."""
+    unseen_random_tracks: int = 1
+    """Random tracks (seeds of their own) in notebook 05's generalisation test, besides oval and kidney."""
 
 
 PROFILES = {
@@ -266,7 +270,7 @@ PROFILES = {
         cnn_epochs=1, cnn_batch=32, cnn_input=64, seq_epochs=1, seq_batch=64,
         stacked_input=(33, 100), real_max_frames=60,
         dagger_iterations=2, dagger_rollout_s=1.0, dagger_speeds=(SPEED_LOW,), dagger_starts=(0.0,),
-        dagger_random_tracks=0, dagger_eval_laps=1),
+        dagger_random_tracks=0, dagger_eval_laps=1, unseen_laps=1, unseen_random_tracks=0),
     "default": Profile(
         name="default", pd_train_frames=900, pd_test_frames=600, human_frames=900,
         laps=10, starts=(0.0, 0.5), lightings=("constant", "varied"),

@@ -80,20 +80,24 @@ def _pick(row: dict) -> dict:
     return {"test_mse_rad2": row["test_mse"], **_success(row)}
 
 
-def unseen_tracks(profile: Profile | None = None, n_random: int = 1) -> list[str]:
-    """The generalisation tracks: the built-in ones no data set uses, plus ``n_random`` random
-    tracks with seeds of their own (never those of DAgger's rollouts)."""
+def unseen_tracks(profile: Profile | None = None, n_random: int | None = None) -> list[str]:
+    """The generalisation tracks: the built-in ones no data set uses, plus ``n_random`` (default
+    the profile's ``unseen_random_tracks``) random tracks with seeds of their own (never those of
+    DAgger's rollouts)."""
     p = profile or get_profile()
+    n_random = p.unseen_random_tracks if n_random is None else n_random
     seeds = [int(config.make_rng(p.seed, "unseen-tracks", i).integers(0, 2**31))
              for i in range(n_random)]
     return [*UNSEEN_TRACKS, *(f"random:{s}" for s in seeds)]
 
 
 def generalisation_rows(checkpoints: dict, tracks: list[str], profile: Profile | None = None,
-                        laps: int = 3, workers: int = 2) -> list[dict]:
+                        laps: int | None = None, workers: int = 2) -> list[dict]:
     """Closed-loop success of each ``{label: checkpoint}`` on each track: both directions, both
-    speeds, the profile's first start, varied lighting, ``laps`` laps a run."""
+    speeds, the profile's first start, varied lighting, ``laps`` laps a run (default the
+    profile's ``unseen_laps``)."""
     p = profile or get_profile()
+    laps = p.unseen_laps if laps is None else laps
     conds = conditions(p, speeds=config.SPEEDS, starts=p.starts[:1], lightings=("varied",))
     rows = []
     for label, ckpt in checkpoints.items():
