@@ -29,6 +29,7 @@ from torch.utils.data import DataLoader
 
 from lib import config
 from lib.data.dataset import FrameSet, TorchFrames, build_frameset, split_train_val, zscore_stats
+from lib.data.framecache import cached_frameset
 from lib.data.photometric import Photometric
 from lib.errors import ConfigError, DataError
 from lib.io import check_writable, output_lock
@@ -336,6 +337,14 @@ def training_split(data, model, camera: str = "both", augment=False, seed: int =
     return train, val, text
 
 
+def load_logs(data, size_hw, seq_len, camera, augment, max_frames, topics, progress) -> FrameSet:
+    """The one data read of :func:`fit`: ``data`` as a FrameSet through the frame cache
+    (:func:`lib.data.framecache.cached_frameset`; the name is kept from when fit read DriveLogs,
+    and tests intercept it to prove no data is read before the output checks)."""
+    return cached_frameset(data, size_hw, seq_len, camera, augment=augment,
+                           max_frames=max_frames, topics=topics, progress=progress)
+
+
 def fit(model_name: str, model_cfg: dict | None, data, profile: config.Profile | str | None,
         out, *, camera: str = "both", augment=None, epochs: int | None = None,
         batch_size: int | None = None, lr: float | None = None, seed: int | None = None,
@@ -372,10 +381,8 @@ def fit(model_name: str, model_cfg: dict | None, data, profile: config.Profile |
             augment = model_name == "cnn" or profile.seq_augment
         if augment is True:
             augment = photometric_of(profile)
-        from lib.data.framecache import cached_frameset  # lib.data, imported when needed
-        fs = cached_frameset(data, model.input_hw, model.seq_len, camera, augment=augment,
-                             max_frames=profile.real_max_frames, topics=topics,
-                             progress=progress)
+        fs = load_logs(data, model.input_hw, model.seq_len, camera, augment,
+                       profile.real_max_frames, topics, progress)
         train_fs, val_fs, description = training_split(fs, model, camera, False, seed, progress,
                                                        profile.val_split)
         mean, std = zscore_stats(train_fs)
