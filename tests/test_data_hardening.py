@@ -328,3 +328,19 @@ def test_import_real_still_round_trips(tmp_path):
     out = import_real(folder, tmp_path / "ok", "sqlite3")
     back = open_log(out, max_skew_s=0)
     assert np.array_equal(back.images, read_real_folder(folder).images)
+
+
+def test_an_interrupt_while_the_writer_opens_leaves_no_partial(tmp_path, monkeypatch):
+    """A SIGTERM (a KeyboardInterrupt by then) can land while rosbags is still being imported or
+    the bag opened: the partial folder must go too."""
+    import rosbags.rosbag2
+
+    def interrupted(self):
+        raise KeyboardInterrupt("signal 15")
+
+    monkeypatch.setattr(rosbags.rosbag2.Writer, "open", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        DriveLogWriter(tmp_path / "bag", "sqlite3")
+    assert list(tmp_path.iterdir()) == []
+    from lib.data import rosbag_write
+    assert not rosbag_write._ACTIVE                      # nothing left registered either

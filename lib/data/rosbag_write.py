@@ -140,14 +140,20 @@ class DriveLogWriter:
         self.typestore = typestore(fmt == "ros1")
         self.counts: Counter = Counter()
         self._conns: dict = {}
+        self._tmp, self._writer = None, None
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             sweep_partials(path.parent)
+            _register(self)   # before the partial exists: a SIGTERM from here on removes it
             self._tmpdir = Path(tempfile.mkdtemp(prefix=f".{path.name}.{_host()}-{os.getpid()}.",
                                                  suffix=".partial", dir=path.parent))
         except OSError as exc:
+            _unregister(self)
             raise BagError(f"{path}: cannot create a bag here: {why(exc)}") from None
-        tmp = self._tmpdir / path.name
+        except BaseException:
+            _unregister(self)
+            raise
+        tmp = self._tmp = self._tmpdir / path.name
         try:
             # lazy: rosbags is heavy and only bag writing needs it
             if fmt == "ros1":
@@ -160,11 +166,11 @@ class DriveLogWriter:
                 plugin = StoragePlugin.MCAP if fmt == "mcap" else StoragePlugin.SQLITE3
                 self._writer = Writer2(tmp, version=Writer2.VERSION_LATEST, storage_plugin=plugin)
             self._writer.open()
-        except Exception as exc:
-            shutil.rmtree(self._tmpdir, ignore_errors=True)
-            raise BagError(f"{path}: cannot create {fmt} bag: {why(exc)}") from None
-        self._tmp = tmp
-        _register(self)
+        except BaseException as exc:   # an interrupt while opening too: no partial is left
+            self.abort()
+            if isinstance(exc, Exception):
+                raise BagError(f"{path}: cannot create {fmt} bag: {why(exc)}") from None
+            raise
 
     # --- message builders (public so that tests can craft odd messages) ---
     def header(self, stamp_ns: int, frame_id: str):
@@ -306,7 +312,8 @@ class DriveLogWriter:
             return
         _unregister(self)
         try:
-            self._writer.abort()
+            if self._writer is not None:
+                self._writer.abort()
         except Exception:  # noqa: BLE001 - the temporary folder is removed anyway
             pass
         shutil.rmtree(self._tmpdir, ignore_errors=True)
