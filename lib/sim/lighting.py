@@ -6,6 +6,8 @@ build the per-lighting assets the camera (:mod:`lib.sim.camera`) bakes once per 
 """
 from __future__ import annotations
 
+import json
+
 import math
 from dataclasses import dataclass, field
 
@@ -13,6 +15,7 @@ import cv2
 import numpy as np
 
 from lib import config
+from lib.sim.calib import PATH
 
 LIGHT_SIZE = (1.6, 2.0)
 """Width and depth of a window or light panel whose floor reflection is drawn, m: few,
@@ -42,9 +45,6 @@ def _ranges(cal) -> dict:
 
 
 def _calibration_doc() -> dict:
-    import json
-
-    from lib.sim.calib import PATH
     try:
         return json.loads(PATH.read_text())
     except (OSError, ValueError):

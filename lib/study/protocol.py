@@ -20,6 +20,7 @@ from lib.io import file_digest
 from lib.learning.evaluate import (checkpoint_frameset, constant_baseline, metrics, predict,
                                    previous_label_baseline, sample_labels)
 from lib.models.checkpoint import load_checkpoint
+from lib.study import zoo
 
 PAPER_NAMES = {"cnn": "CNN", "cnn_lstm": "CNN-LSTM", "cnn_node": "CNN-NODE"}
 """Model names of the paper's Table I."""
@@ -145,8 +146,6 @@ def seed_rows(keys: dict, root: Path, profile: config.Profile, seeds=(0, 1, 2),
     the sample standard deviation and the min-max of the test MSE, the mean within-5-degree
     share, the October/test ratio and the training seconds summed over the seeds.
     """
-    from lib.study import zoo  # the zoo trains; the protocol only scores (no import cycle)
-
     paths = real_paths(root)
     cap = profile.real_max_frames
     rows = []

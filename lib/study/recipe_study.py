@@ -22,6 +22,7 @@ from lib import config
 from lib.errors import ConfigError
 from lib.io import atomic_write
 from lib.learning.train import fit
+from lib.study.protocol import predict_checkpoint, real_paths
 
 VARIANTS = {
     "baseline": {},
@@ -78,8 +79,6 @@ def run_variant(model: str, name: str, real_root: Path, base: config.Profile,
 
 def score(model: str, name: str, real_root: Path, base: config.Profile) -> dict:
     """The chosen variant's checkpoint on the test folder (both lenses) and the October folder."""
-    from lib.study.protocol import predict_checkpoint, real_paths
-
     paths = real_paths(real_root)
     out = study_dir(model) / f"{name}.pt"
     test = predict_checkpoint(out, [paths["test"]], "both")

@@ -15,6 +15,7 @@ from lib.data.dataset import to_real_format
 from lib.errors import DataError
 from lib.sim.camera import CAM_X, StereoCamera
 from lib.sim.lighting import Lighting
+from lib.study.realstats import image_stats
 
 REAL_FOLDER = config.REAL_TRAIN_DIRS[0]
 """The real folder shown (PD-driven, both lenses), relative to the real data root."""
@@ -180,8 +181,6 @@ def sim_appearance_stats(track="paper", n: int = 200, lighting: str = "constant"
     """ImageStats summaries {lens: summary} of ``n`` consecutive simulated frames per lens along
     ``track`` at ``speed`` (25 frames/s, a slow weave about the line), through the real data's crop
     and JPEG (lib.study.realstats); ``lighting`` "varied" draws a new lighting every 50 frames."""
-    from lib.study.realstats import image_stats
-
     cam = StereoCamera(track, seed=seed)
     t = cam.track
     out = {}
