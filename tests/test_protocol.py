@@ -189,3 +189,12 @@ def test_logs_reference_rows_by_hand():
     assert const["mse_rad2"] == pytest.approx(np.mean((y - clip(train.steering).mean()) ** 2), rel=1e-5)
     assert prev["mse_rad2"] == pytest.approx(np.mean((y[1:] - y[:-1]) ** 2), rel=1e-5)
     assert const["data"] == prev["data"] == "toy" and prev["n"] == 4
+
+
+def test_paper_value_only_beside_the_papers_configuration():
+    # the paper's one CNN-NODE number is its RK4 model; Euler underperformed and (b) is ours
+    assert protocol.paper_mse("CNN-NODE (RK4)") == config.TABLE_I["CNN-NODE"]
+    assert protocol.paper_mse("CNN-NODE (Euler)") is None
+    assert protocol.paper_mse("CNN-NODE (RK4, (b) ODE-RNN)") is None
+    assert protocol.paper_mse("CNN") == config.TABLE_I["CNN"]
+    assert protocol.paper_mse("CNN-LSTM") == config.TABLE_I["CNN-LSTM"]

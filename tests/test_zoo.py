@@ -59,3 +59,11 @@ def test_test_sets_are_separate_recordings(real_root):
     check_separate([paths["test"]], paths["train"])  # the protocol's folders pass
     with pytest.raises(DataError, match="separate recording"):
         check_separate([paths["train"][0]], paths["train"])
+
+
+def test_lens_and_direction_ablation_recipes_change_one_thing_each():
+    first, enriched = zoo.recipe("cnn_lstm_first_sim"), zoo.recipe("cnn_lstm_sim")
+    left_both = zoo.recipe("cnn_lstm_left_both_ways_sim")
+    both_ccw = zoo.recipe("cnn_lstm_both_lenses_ccw_sim")
+    assert (left_both.camera, left_both.sets) == (first.camera, enriched.sets)
+    assert (both_ccw.camera, both_ccw.sets) == (enriched.camera, first.sets)

@@ -300,3 +300,23 @@ def label_traces(real: dict, sim: dict, seconds: float = 20.0):
     axes[-1, 0].set_xlabel("time since the start of the run (s)")
     fig.tight_layout()
     return fig
+
+
+def track_gallery(tracks: list, title: str = "", size: float = 3.6):
+    """The tracks ``tracks`` (built-in names, ``"random:SEED"`` or Track objects) from above, side
+    by side, each titled with its name and length; axes in m. Returns the Figure."""
+    from lib.sim.plots import draw_track
+    from lib.sim.trackgen import resolve_track
+
+    resolved = [resolve_track(t) for t in tracks]
+    fig, axes = plt.subplots(1, len(resolved), figsize=(size * len(resolved), size), squeeze=False)
+    for ax, name, track in zip(axes[0], tracks, resolved):
+        draw_track(ax, track)
+        ax.set_title(f"{name if isinstance(name, str) else track.name}: {track.length:.1f} m", fontsize=9)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_aspect("equal")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return fig

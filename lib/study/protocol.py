@@ -79,6 +79,18 @@ def real_results(path, root: Path, profile: config.Profile) -> dict:
             "cross-day (left)": evaluate_cached(path, [paths["crossday"]], "crossday", "left", cap)}
 
 
+PAPER_ROWS = {"CNN": "CNN", "CNN-LSTM": "CNN-LSTM", "CNN-NODE (RK4)": "CNN-NODE"}
+"""Our Table I row names that are the paper's configuration -> the paper's Table I key. The paper's
+single CNN-NODE value is its RK4 model ("The test showed the model underperformed ... switched
+from Euler to Runge-Kutta fourth-order (RK4)"), so Euler and the ODE-RNN get none."""
+
+
+def paper_mse(row: str) -> float | None:
+    """The paper's test MSE (rad²) for our row ``row``, or None where the paper has no such model."""
+    key = PAPER_ROWS.get(row)
+    return config.TABLE_I[key] if key else None
+
+
 def result_rows(results: dict, model: str, paper_mse: float | None = None) -> list[dict]:
     """Table rows of {data name: metrics}, with the paper's MSE beside them."""
     rows = []
