@@ -1,4 +1,4 @@
-"""What every steering model shares: input checks, its rebuild cfg, parameter and FLOP counts."""
+"""What every steering model shares: input checks, rebuild cfg, parameter and FLOP counts, layer table."""
 from __future__ import annotations
 
 from typing import Callable
@@ -109,3 +109,82 @@ def count_flops(model: nn.Module, x, fn: Callable | None = None) -> int:
         for handle in handles:
             handle.remove()
     return total[0]
+
+
+TABLE_KINDS = (nn.Conv2d, nn.Linear, nn.LSTM, nn.LSTMCell, nn.GRU, nn.GRUCell, nn.MaxPool2d,
+               nn.AdaptiveAvgPool2d, nn.Dropout)
+"""Module classes that get a row in :func:`layer_table` (plus any module with ``table_row = True``)."""
+
+
+def _first_tensor(value):
+    """The first tensor in ``value`` (a tensor, or nested tuples/lists such as an LSTM's output)."""
+    if isinstance(value, torch.Tensor):
+        return value
+    if isinstance(value, (tuple, list)):
+        for item in value:
+            found = _first_tensor(item)
+            if found is not None:
+                return found
+    return None
+
+
+def _shape_text(value) -> str:
+    """``"1x24x31x98"`` for the first tensor in ``value``; ``""`` when there is none (or a scalar)."""
+    t = _first_tensor(value)
+    return "" if t is None else "x".join(str(n) for n in t.shape)
+
+
+def layer_table(model: nn.Module, x: torch.Tensor) -> list[dict]:
+    """One forward pass ``model(x)`` in eval mode without gradients, tabulated per layer.
+
+    ``x`` is the example input, e.g. ``(1, T, 3, H, W)`` for a steering model. Rows, in the
+    order of first call, for every ``Conv2d``, ``Linear``, ``LSTM``, ``LSTMCell``, ``GRU``,
+    ``GRUCell``, ``MaxPool2d``, ``AdaptiveAvgPool2d`` and ``Dropout`` in ``model``, and for every
+    module whose class sets ``table_row = True`` (an ODE block, a ResNet BasicBlock): such a
+    module is one row and the modules inside it get none. Each row is ``{"layer": dotted name,
+    "type": class name, "output_shape": "1x24x31x98"-style shape of the first output tensor of
+    the first call (an LSTM's: the output sequence (B, T, hidden)), "params": parameters of the
+    module (recursive), "calls": times it was called}``; a module run several times (an ODE
+    function per solver stage, a GRUCell per frame) is one row with ``calls`` > 1. Modules not
+    called are left out. A last row ``{"layer": "total", "type": "", "output_shape": shape of
+    the model's output, "params": count_params(model), "calls": ""}``. The train/eval mode of
+    every module is restored afterwards. Deterministic: no addresses, no timings.
+    """
+    mods = dict(model.named_modules())
+    blocks = [n for n, m in mods.items() if n and getattr(type(m), "table_row", False)]
+    inside = lambda n: any(n.startswith(b + ".") for b in blocks)  # noqa: E731
+    chosen = {n: m for n, m in mods.items() if n and not inside(n)
+              and (n in blocks or isinstance(m, TABLE_KINDS))}
+    rows: dict[str, dict] = {}
+
+    def pre_hook(name):
+        def hook(module, inputs):
+            if name not in rows:  # first call fixes the row's place
+                rows[name] = {"layer": name, "type": type(module).__name__, "output_shape": "",
+                              "params": count_params(module), "calls": 0}
+        return hook
+
+    def post_hook(name):
+        def hook(module, inputs, output):
+            row = rows[name]
+            if row["calls"] == 0:
+                row["output_shape"] = _shape_text(output)
+            row["calls"] += 1
+        return hook
+
+    modes = {m: m.training for m in model.modules()}
+    handles = []
+    try:
+        for name, m in chosen.items():
+            handles += [m.register_forward_pre_hook(pre_hook(name)),
+                        m.register_forward_hook(post_hook(name))]
+        model.eval()
+        with torch.no_grad():
+            out = model(x)
+    finally:
+        for handle in handles:
+            handle.remove()
+        for m, training in modes.items():
+            m.training = training
+    return list(rows.values()) + [{"layer": "total", "type": "", "output_shape": _shape_text(out),
+                                   "params": count_params(model), "calls": ""}]

@@ -183,8 +183,10 @@ class ODEBlock(nn.Module):
     The step size is passed as ``options=dict(step_size=...)``: without it a fixed-step solver
     steps only at the requested times (docs/REFERENCE.md, pitfalls). The default, ode_time = step_size =
     0.04 s (config.DT), is one step per frame interval: Euler evaluates f once, RK4 four times
-    (torchdiffeq's 3/8-rule RK4).
+    (torchdiffeq's 3/8-rule RK4). ``table_row``: one row in ``layer_table`` (its f's layers none).
     """
+
+    table_row = True
 
     def __init__(self, func: nn.Module, method: str = "rk4", ode_time: float = config.DT,
                  step_size: float = config.DT):

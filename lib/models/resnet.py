@@ -29,7 +29,12 @@ _TORCHVISION_FC = ("fc.weight", "fc.bias")
 
 
 class BasicBlock(nn.Module):
-    """torchvision's ResNet BasicBlock: two 3x3 convs with BN, identity or 1x1 downsample shortcut."""
+    """torchvision's ResNet BasicBlock: two 3x3 convs with BN, identity or 1x1 downsample shortcut.
+
+    ``table_row``: one row in ``lib.models.base.layer_table`` (its convs get none).
+    """
+
+    table_row = True
 
     def __init__(self, cin: int, cout: int, stride: int = 1):
         super().__init__()

@@ -143,6 +143,7 @@ def animation_html(anim) -> str:
     """The animation as self-contained HTML (JavaScript player, PNG frames; needs no ffmpeg).
 
     About 50 kB per frame at dpi 50: keep max_frames and dpi of :func:`animate_run` small.
+    Notebooks use :func:`animation_gif` instead (a small GIF, no JavaScript or CDN needed).
     """
     return anim.to_jshtml()
 
@@ -155,3 +156,22 @@ def save_gif(anim, path, fps: float = 10.0) -> Path:
     with atomic_path(path, ".gif") as tmp:
         anim.save(tmp, writer=PillowWriter(fps=fps))
     return path
+
+
+def animation_gif(anim, path=None, fps: float = 10.0):
+    """The animation as a GIF (Pillow) for inline display: ``IPython.display.Image`` (image/gif).
+
+    Written with :func:`save_gif` (atomically) to ``path`` when given (kept), else to a
+    temporary file that is removed afterwards. End a notebook cell with the returned object to
+    show it. A GIF is far smaller than :func:`animation_html`'s JavaScript player.
+    """
+    import tempfile
+
+    from IPython.display import Image
+
+    if path is not None:
+        data = save_gif(anim, path, fps=fps).read_bytes()
+    else:
+        with tempfile.TemporaryDirectory(prefix="racecar-gif-") as tmp:
+            data = save_gif(anim, Path(tmp) / "animation.gif", fps=fps).read_bytes()
+    return Image(data=data, format="gif")
