@@ -141,3 +141,33 @@ def test_cli_bad_arguments(argv, capsys, tmp_path, monkeypatch):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "error" in err
     assert not (tmp_path / "x.dagger").exists()
+
+
+def test_headline_grid(workdir):
+    from lib.study import dagger_compare as dc
+    default = dc.headline_conditions(config.get_profile("default"))
+    assert len(default) == 4 * 2 * 2 * 2                        # starts x directions x lightings x speeds
+    assert {c.lighting for c in default} == {"constant", "varied"} and len({c.start for c in default}) == 4
+    out = workdir / "runs" / "dagger_node.pt"                   # written by the end-to-end test above
+    if not out.exists():
+        dagger.run_dagger("cnn_node", out, SMOKE, workers=1, progress=False)
+    rows = dc.headline_rows({"m": out}, SMOKE, workers=1)
+    assert [r["speed"] for r in rows] == list(config.SPEEDS)
+    for r in rows:                                              # smoke: one start, one lighting, 1 lap
+        assert r["runs"] == 2 and 0 <= r["full_runs"] <= 2 and r["laps_of"] == 1
+
+
+def test_dart_set_is_recorded_once_and_reused(tmp_path):
+    from lib.study import dagger_compare as dc
+    folder = tmp_path / "m.dart"
+    (folder / "dart_00").mkdir(parents=True)                   # a set of an older layout / code
+    bags = dc.dart_bags(folder, 10, SMOKE, workers=1)
+    assert not (folder / "dart_00").exists() and len(bags) == 1 and bags[0].exists()
+    stamp = bags[0].stat().st_mtime_ns
+    assert dc.dart_bags(folder, 10, SMOKE, workers=1) == bags  # reused, not recorded again
+    assert bags[0].stat().st_mtime_ns == stamp
+    (bags[0].parent / "done.json").unlink()                    # an interrupted recording
+    again = dc.dart_bags(folder, 10, SMOKE, workers=1)
+    assert again == bags and (bags[0].parent / "done.json").is_file()
+    other = dc.dart_bags(folder, 12, SMOKE, workers=1)         # another budget: another key
+    assert other[0].parent != bags[0].parent and not bags[0].parent.exists()

@@ -5,15 +5,19 @@ import json
 from pathlib import Path
 
 from lib.cli.data import add_topic_arguments, topic_options
+from lib.cli.train import add_span_argument, spanned
 from lib.data.sources import CAMERAS
 from lib.errors import DataError
 from lib.learning.evaluate import WITHIN_DEG, evaluate_checkpoint
+from lib.models.checkpoint import read_checkpoint
 from lib.progress import interactive
 
 
 def _cmd_evaluate(args) -> int:
     """``python -m lib evaluate``: score a checkpoint on drive logs."""
-    result = evaluate_checkpoint(args.model, list(args.data), camera=args.camera,
+    if args.span is not None:
+        read_checkpoint(args.model)  # a bad checkpoint fails before any data is read
+    result = evaluate_checkpoint(args.model, spanned(args), camera=args.camera,
                                  progress=not args.json and interactive(),
                                  topics=topic_options(args))
     if args.json:
@@ -38,5 +42,6 @@ def register(subparsers) -> None:
     p.add_argument("--data", required=True, nargs="+", type=Path, metavar="BAG_OR_FOLDER")
     p.add_argument("--camera", choices=CAMERAS, default="both")
     add_topic_arguments(p)
+    add_span_argument(p)
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
     p.set_defaults(func=_cmd_evaluate)

@@ -6,12 +6,13 @@ from pathlib import Path
 
 from lib import config
 from lib.cli.data import add_topic_arguments, topic_options
-from lib.data.sources import CAMERAS
+from lib.data.sources import CAMERAS, load_logs
 from lib.errors import ConfigError
 from lib.learning.train import SEED_MAX, fit
 from lib.models import MODEL_NAMES
 from lib.models.pilotnet import NODE_MODES, ODE_METHODS, VARIANTS
 from lib.progress import interactive
+from lib.study.october import parse_span, time_span
 
 MAX_EPOCHS = 10_000
 """Largest ``--epochs`` (the paper trains 15 to 100)."""
@@ -34,6 +35,23 @@ def int_arg(lo: int, hi: int):
     return parse
 
 
+def spanned(args) -> list:
+    """``args.data`` as paths, or — with ``--span A:B`` — as DriveLogs cut to the fractions
+    [A, B) of each log's time span (shared by ``train`` and ``evaluate``)."""
+    if args.span is None:
+        return list(args.data)
+    start, end = parse_span(args.span)
+    logs = load_logs(list(args.data), args.camera, False, 0, **topic_options(args))
+    return [time_span(log, start, end) for log in logs]
+
+
+def add_span_argument(p) -> None:
+    """``--span A:B``: use only the fractions [A, B) of each log's time span."""
+    p.add_argument("--span", metavar="START:END",
+                   help="use only these fractions of each log's time span, e.g. 0:0.667 to train "
+                        "and 0.667:1 to test on one recording (the paper's CNN protocol)")
+
+
 def _cmd_train(args) -> int:
     """``python -m lib train``: fit a model on drive logs and print its validation metrics."""
     cfg = {}
@@ -45,7 +63,8 @@ def _cmd_train(args) -> int:
                 raise ConfigError(f"--{flag} applies to {model} only, not {args.model}")
             cfg[key] = value
     profile = config.get_profile(args.profile)
-    res = fit(args.model, cfg, list(args.data), profile, args.out, camera=args.camera,
+    data = spanned(args)
+    res = fit(args.model, cfg, data, profile, args.out, camera=args.camera,
               topics=topic_options(args),
               augment=args.augment, epochs=args.epochs, seed=args.seed, resume=not args.fresh,
               progress=not args.quiet and interactive())  # no bar fragments in logs or pipes
@@ -70,6 +89,7 @@ def register(subparsers) -> None:
                    help="run sizes and hyper-parameters (default: $RACECAR_PROFILE or default)")
     p.add_argument("--camera", choices=CAMERAS, default="both")
     add_topic_arguments(p)
+    add_span_argument(p)
     p.add_argument("--variant", choices=VARIANTS, help="cnn_lstm: true sequence or stacked frames")
     p.add_argument("--solver", choices=ODE_METHODS, help="cnn_node: fixed-step ODE solver")
     p.add_argument("--mode", choices=NODE_MODES, help="cnn_node: (a) evolved feature, (b) ODE-RNN")

@@ -7,10 +7,13 @@ intervals), so the tables of the notebook are measured, never typed.
 """
 from __future__ import annotations
 
+import json
+import shutil
 from pathlib import Path
 
-from lib import config
+from lib import cache, config
 from lib.config import Profile, get_profile
+from lib.io import atomic_write
 from lib.learning.train import fit
 from lib.study import dagger_rollout as ro
 from lib.study.dagger import evaluate_iteration, iteration_checkpoint, run_dir_for
@@ -37,13 +40,43 @@ def _success(row: dict) -> dict:
     return out
 
 
+DART_CODE = ("sim", "control", "data", "config.py", "study/dagger_rollout.py", "study/recorder.py")
+"""Code whose change makes a recorded DART set stale."""
+
+
+def dart_bags(folder, frames: int, profile: Profile | None = None, workers: int = 2) -> list[Path]:
+    """The DART set of ``frames`` labels under ``folder/<key>``, recorded once and reused.
+
+    The key covers the label budget, the profile and the code that records; a finished set has
+    a ``done.json`` listing its bags. A folder without it (an interrupted recording) is recorded
+    again, and sets of other keys (stale code, another budget) are removed."""
+    p = profile or get_profile()
+    folder = Path(folder)
+    key = cache.content_key(int(frames), config.profile_dict(p), cache.code_version(DART_CODE),
+                            length=12)
+    target, done = folder / key, folder / key / "done.json"
+    if done.is_file():
+        names = json.loads(done.read_text())["bags"]
+        if all((target / n).exists() for n in names):
+            return [target / n for n in names]
+    if folder.is_dir():
+        for old in folder.iterdir():
+            if old.is_dir():
+                shutil.rmtree(old)
+            else:
+                old.unlink()
+    bags = ro.record_dart_set(target, frames, p, workers=workers)
+    atomic_write(done, json.dumps({"bags": [b.name for b in bags]}))
+    return bags
+
+
 def train_dart(model: str, frames: int, out, profile: Profile | None = None,
                camera: str = "left", workers: int = 2) -> Path:
     """Record ``frames`` DART labels (the PD with noise on its executed command) and train
     ``model`` on the PD training set plus them, like a DAgger iteration's retrain."""
     p = profile or get_profile()
     out = Path(out)
-    bags = ro.record_dart_set(out.with_suffix(".dart"), frames, p, workers=workers)
+    bags = dart_bags(out.with_suffix(".dart"), frames, p, workers=workers)
     base = ensure_datasets(p)["pd_train"]
     fit(model, {}, [*base, *bags], p, out, camera=camera, epochs=p.dagger_epochs or None,
         progress=False)
@@ -116,3 +149,45 @@ def generalisation_rows(checkpoints: dict, tracks: list[str], profile: Profile |
 def behaviour_cloning_checkpoint(out) -> Path:
     """DAgger's iteration-0 checkpoint of the run writing ``out`` (behaviour cloning)."""
     return iteration_checkpoint(run_dir_for(out), 0)
+
+
+HEADLINE_STARTS = (0.0, 0.25, 0.5, 0.75)
+"""Starting points of the headline grid, fractions of the arc length."""
+HEADLINE_LAPS = 3
+"""Laps asked of each headline-grid run."""
+
+
+def headline_conditions(profile: Profile | None = None, starts=None) -> list:
+    """The headline grid's conditions: ``starts`` (default :data:`HEADLINE_STARTS`, or the
+    profile's when it has one start) x both directions x constant and varied lighting (the
+    profile's when it has one) x 0.6 and 1.2 m/s."""
+    p = profile or get_profile()
+    if starts is None:
+        starts = HEADLINE_STARTS if len(p.starts) > 1 else p.starts
+    lightings = ("constant", "varied") if len(p.lightings) > 1 else p.lightings
+    return conditions(p, speeds=config.SPEEDS, starts=tuple(starts), lightings=lightings)
+
+
+def headline_rows(checkpoints: dict, profile: Profile | None = None, laps: int | None = None,
+                  starts=None, workers: int = 2) -> list[dict]:
+    """The headline grid on the paper track — ``starts`` (default :data:`HEADLINE_STARTS`) x both
+    directions x constant and varied lighting x 0.6 and 1.2 m/s, ``laps`` laps a run (default
+    :data:`HEADLINE_LAPS`) — for each ``{label: checkpoint}``, each with its measured 1-thread
+    latency. A profile with one start, one lighting or fewer laps (smoke) shrinks the grid to
+    those. Rows per model and speed: runs, full runs with the 95 % Wilson interval, mean laps,
+    mean |CTE| (m)."""
+    p = profile or get_profile()
+    conds = headline_conditions(p, starts)
+    laps = min(HEADLINE_LAPS, p.laps) if laps is None else laps
+    rows = []
+    for label, ckpt in checkpoints.items():
+        lat = round(policy_latency_ms(ckpt)["mean_ms"], 1)
+        grid = closed_loop_grid(f"model:{ckpt}", f"headline {label}", conds, p, laps=laps,
+                                latency_ms=lat, workers=workers, progress=False)
+        for agg in aggregate(grid, by=("speed",)):
+            rows.append({"model": label, "speed": agg["speed"], "runs": agg["runs"],
+                         "full_runs": agg["full_runs"],
+                         "ci95_%": f"{100 * agg['full_ci95_lo']:.0f}-{100 * agg['full_ci95_hi']:.0f}",
+                         "laps_mean": agg["laps_mean"], "laps_of": agg["laps_of"],
+                         "mean_abs_cte_m": agg["mean_abs_cte_m"]})
+    return rows
