@@ -30,8 +30,9 @@ def test_time_span_of_a_log_with_a_gap_follows_time_not_frame_count():
 
 
 @pytest.mark.parametrize("text,match", [("0.5", "START:END"), ("a:b", "START:END"),
-                                        ("0.7:0.2", "START < END"), ("0:1.5", "END <= 1")])
+                                        ("0.7:0.2", "START < END"), ("0:1.5", "END <= 1"), ("1/0:1", "START:END")])
 def test_parse_span_rejects_bad_text(text, match):
+    assert october.parse_span("2/3:1") == (2 / 3, 1.0) and october.parse_span("0:0.5") == (0.0, 0.5)
     with pytest.raises(ConfigError, match=match):
         october.parse_span(text)
 
@@ -46,10 +47,10 @@ def test_cli_span_trains_and_scores_on_separate_parts(tmp_path):
     folder = make_real_folder(tmp_path, n=12, cameras=("left",), name="cnn_like")
     out = tmp_path / "m.pt"
     run = lambda *a: subprocess.run([sys.executable, "-m", "lib", *a], capture_output=True, text=True)  # noqa: E731
-    r = run("train", "--model", "cnn", "--data", str(folder), "--camera", "left", "--span", "0:0.667",
+    r = run("train", "--model", "cnn", "--data", str(folder), "--camera", "left", "--span", "0:2/3",
             "--out", str(out), "--profile", "smoke", "--epochs", "1", "--quiet")
     assert r.returncode == 0, r.stderr
-    r = run("evaluate", "--model", str(out), "--data", str(folder), "--camera", "left", "--span", "0.667:1", "--json")
+    r = run("evaluate", "--model", str(out), "--data", str(folder), "--camera", "left", "--span", "2/3:1", "--json")
     assert r.returncode == 0, r.stderr
     import json
     assert json.loads(r.stdout)["n"] == 4          # frames 8..11 of 12 (the last third of the time span)

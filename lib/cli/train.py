@@ -48,8 +48,8 @@ def spanned(args) -> list:
 def add_span_argument(p) -> None:
     """``--span A:B``: use only the fractions [A, B) of each log's time span."""
     p.add_argument("--span", metavar="START:END",
-                   help="use only these fractions of each log's time span, e.g. 0:0.667 to train "
-                        "and 0.667:1 to test on one recording (the paper's CNN protocol)")
+                   help="use only these fractions of each log's time span, e.g. 0:2/3 to train "
+                        "and 2/3:1 to test on one recording (the paper's CNN protocol)")
 
 
 def _cmd_train(args) -> int:

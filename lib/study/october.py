@@ -10,6 +10,7 @@ separate test run) is the one that compares our models with each other.
 """
 from __future__ import annotations
 
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -29,11 +30,12 @@ TEST_SPAN = (2 / 3, 1.0)
 
 
 def parse_span(text: str) -> tuple[float, float]:
-    """``"A:B"`` (fractions, 0 <= A < B <= 1) as a pair; ConfigError with the rule otherwise."""
+    """``"A:B"`` (fractions, 0 <= A < B <= 1, each a decimal or a ratio such as ``2/3``) as a pair
+    of floats; ConfigError with the rule otherwise."""
     try:
-        a, b = (float(x) for x in text.split(":"))
-    except ValueError:
-        raise ConfigError(f"span {text!r}: expected START:END fractions such as 0:0.667") from None
+        a, b = (float(Fraction(x.strip())) for x in text.split(":"))
+    except (ValueError, ZeroDivisionError):
+        raise ConfigError(f"span {text!r}: expected START:END fractions such as 0:2/3") from None
     if not 0.0 <= a < b <= 1.0:
         raise ConfigError(f"span {text!r}: need 0 <= START < END <= 1")
     return a, b
