@@ -28,6 +28,11 @@ UNSEEN_TRACKS = ("oval", "kidney")
 """Built-in tracks no training set or rollout of the notebooks drives on."""
 
 
+def _ci_text(agg: dict) -> str:
+    """The 95 % Wilson interval of an :func:`aggregate` row as ``"lo-hi"`` in percent."""
+    return f"{100 * agg['full_ci95_lo']:.0f}-{100 * agg['full_ci95_hi']:.0f}"
+
+
 def _success(row: dict) -> dict:
     """The success columns of an :func:`evaluate_iteration` row."""
     out = {}
@@ -141,7 +146,7 @@ def generalisation_rows(checkpoints: dict, tracks: list[str], profile: Profile |
             for agg in aggregate(grid, by=("speed",)):
                 rows.append({"model": label, "track": track, "speed": agg["speed"],
                              "runs": agg["runs"], "full_runs": agg["full_runs"],
-                             "ci95_%": f"{100 * agg['full_ci95_lo']:.0f}-{100 * agg['full_ci95_hi']:.0f}",
+                             "ci95_%": _ci_text(agg),
                              "laps_mean": agg["laps_mean"], "mean_abs_cte_m": agg["mean_abs_cte_m"]})
     return rows
 
@@ -187,7 +192,7 @@ def headline_rows(checkpoints: dict, profile: Profile | None = None, laps: int |
         for agg in aggregate(grid, by=("speed",)):
             rows.append({"model": label, "speed": agg["speed"], "runs": agg["runs"],
                          "full_runs": agg["full_runs"],
-                         "ci95_%": f"{100 * agg['full_ci95_lo']:.0f}-{100 * agg['full_ci95_hi']:.0f}",
+                         "ci95_%": _ci_text(agg),
                          "laps_mean": agg["laps_mean"], "laps_of": agg["laps_of"],
                          "mean_abs_cte_m": agg["mean_abs_cte_m"]})
     return rows

@@ -20,8 +20,9 @@ from lib.config import Profile, get_profile
 from lib.data.log import DriveLog
 from lib.data.sources import load_logs
 from lib.errors import ConfigError, DataError
+from lib.learning.evaluate import constant_baseline
 from lib.learning.train import fit
-from lib.study.protocol import evaluate_cached
+from lib.study.protocol import evaluate_cached, result_rows
 
 TRAIN_SPAN = (0.0, 2 / 3)
 """Fractions of the recording's time span that train (the first two thirds)."""
@@ -89,16 +90,11 @@ def october_rows(profile: Profile | None = None, root: Path | None = None,
                  model: str = "CNN (ResNet-18), the paper's protocol") -> list[dict]:
     """Table I rows of the October-protocol CNN on the last third of the October folder, beside
     the paper's CNN value, plus the constant (training-mean) reference of that split."""
-    from lib.learning.evaluate import constant_baseline
-
     profile = profile or get_profile()
     train, test = october_split(root, profile)
     m = evaluate_cached(checkpoint_path(profile), [test], "october-last-third", "left")
     const = constant_baseline(np.clip(train.steering, -config.STEER_LIMIT, config.STEER_LIMIT),
                               np.clip(test.steering, -config.STEER_LIMIT, config.STEER_LIMIT))
     data = f"October folder, last third ({len(test)} frames, left lens)"
-    return [{"model": model, "data": data, "mse_rad2": m["mse"], "rmse_deg": m["rmse_deg"],
-             "within_5deg_%": m["within_5deg"], "n": m["n"], "paper_mse_rad2": config.TABLE_I["CNN"]},
-            {"model": "constant (training mean of the first two thirds)", "data": data,
-             "mse_rad2": const["mse"], "rmse_deg": const["rmse_deg"],
-             "within_5deg_%": const["within_5deg"], "n": const["n"], "paper_mse_rad2": ""}]
+    return (result_rows({data: m}, model, config.TABLE_I["CNN"])
+            + result_rows({data: const}, "constant (training mean of the first two thirds)"))
