@@ -171,3 +171,54 @@ def test_seed_rows_mean_and_spread(tmp_path, monkeypatch):
     r = rows[0]
     assert r["mse_rad2 (mean)"] == pytest.approx(2e-3) and r["mse_rad2 (std)"] == pytest.approx(1e-3)
     assert r["october/test (mean)"] == pytest.approx(2.0) and r["train_s (all seeds)"] == 30.0
+
+
+def test_zscored_labels_fold_back_into_label_units(tmp_path):
+    """The z-score lever trains the output layer on (y - mu) / sigma and saves a plain model whose
+    outputs are in rad: the saved layer equals the wrapped one's folded scale."""
+    from lib.learning.evaluate import predict_loader
+
+    net = Net()
+    levers.zscore_output(net, 0.05, 0.2)
+    assert isinstance(net.lin, levers.LabelUnits)
+    x = torch.randn(4, 2, 3, *HW)
+    wrapped = net(x)
+    levers.fold_output(net)
+    assert isinstance(net.lin, torch.nn.Linear) and torch.allclose(net(x), wrapped, atol=1e-6)
+    with pytest.raises(ConfigError, match="one output layer"):
+        levers.fold_output(net)     # nothing wrapped any more
+    res = _train(tmp_path / "z.pt", 3, label_norm=(0.05, 0.2))
+    state = safe_load(tmp_path / "z.pt")["state_dict"]
+    assert set(state) == {"lin.weight", "lin.bias"}      # the model's own layout, folded
+    assert isinstance(res.model.lin, torch.nn.Linear)
+    train, val = _sets()
+    pred, true = predict_loader(res.model, torch.utils.data.DataLoader(val, batch_size=8))
+    assert float(np.mean((pred - true.reshape(-1)) ** 2)) == pytest.approx(res.best_val_loss, rel=1e-5)
+    plain = _train(tmp_path / "p.pt", 3)
+    assert plain.history[-1]["train_loss"] != res.history[-1]["train_loss"]   # the lever acts
+    # a z-scored run is another run: its fingerprint holds (mu, sigma), so it does not resume a plain one
+    again = _train(tmp_path / "p.pt", 4, label_norm=(0.05, 0.2))
+    assert again.resumed_from == 0
+
+
+def test_fit_warm_start_loads_the_weights_and_names_them(tmp_path):
+    from helpers import make_wide_log
+    from lib.errors import CheckpointError
+    from lib.learning.train import fit
+    from lib.models.checkpoint import read_checkpoint
+
+    logs = [make_wide_log(30, "left", "a", seed=1), make_wide_log(30, "right", "a", seed=2)]
+    kw = dict(batch_size=16, progress=False, epochs=1)
+    src = fit("cnn_node", {}, logs, "smoke", tmp_path / "src.pt", **kw)
+    warm = fit("cnn_node", {}, logs, "smoke", tmp_path / "warm.pt", warm_start=src.checkpoint, **kw)
+    cold = fit("cnn_node", {}, logs, "smoke", tmp_path / "cold.pt", **kw)
+    ck = read_checkpoint(tmp_path / "warm.pt", "cnn_node")
+    assert ck["init"].startswith("warm start: src.pt sha1 ")
+    assert warm.history[0]["train_loss"] < cold.history[0]["train_loss"]  # starts where src ended
+    with pytest.raises(CheckpointError, match="warm start needs the configuration"):
+        fit("cnn_node", {"method": "euler"}, logs, "smoke", tmp_path / "x.pt",
+            warm_start=src.checkpoint, **kw)
+    zs = fit("cnn_node", {}, logs, "smoke", tmp_path / "zs.pt", label_zscore=True, **kw)
+    assert read_checkpoint(tmp_path / "zs.pt", "cnn_node")["state_dict"].keys() == \
+        read_checkpoint(tmp_path / "cold.pt", "cnn_node")["state_dict"].keys()
+    assert zs.history[0]["train_loss"] != cold.history[0]["train_loss"]

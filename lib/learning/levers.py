@@ -1,11 +1,13 @@
 """The training recipe's levers beside Adam + MSE: learning-rate schedules, weight decay
-(AdamW), a validation split carved by time, and the loss-history plot.
+(AdamW), a validation split carved by time, the output layer on z-scored labels
+(:class:`LabelUnits`), and the loss-history plot.
 
 Every schedule is a pure function of the global step (:func:`lr_at`), so a resumed run sets the
 same learning rate at every step as an uninterrupted one (no scheduler state to save).
 """
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -99,3 +101,56 @@ def plot_history(history: list[dict], title: str = ""):
     ax.legend()
     fig.tight_layout()
     return fig
+
+
+class LabelUnits(torch.nn.Module):
+    """The z-scored-label lever: the model's output layer ``linear`` trained on z-scored labels,
+    put back into label units, out = ``sigma`` * linear(x) + ``mu`` (rad).
+
+    Training the wrapped layer is training on (label - mu) / sigma: at initialisation the output
+    sits at the training mean, and Adam's steps act on the z-scale. :func:`fold_output` writes
+    the scale into a plain ``nn.Linear`` again, so checkpoints keep the model's own layout."""
+
+    def __init__(self, linear: torch.nn.Linear, mu: float, sigma: float):
+        super().__init__()
+        if not sigma > 0:
+            raise ConfigError(f"z-scored labels: label std {sigma} must be > 0")
+        self.linear, self.mu, self.sigma = linear, float(mu), float(sigma)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.linear(x) * self.sigma + self.mu
+
+    def folded(self) -> torch.nn.Linear:
+        """A copy of ``linear`` with the scale folded in: weight * sigma, bias * sigma + mu."""
+        lin = copy.deepcopy(self.linear)
+        with torch.no_grad():
+            lin.weight.mul_(self.sigma)
+            lin.bias.mul_(self.sigma).add_(self.mu)
+        return lin
+
+
+def _output_slot(model: torch.nn.Module, kind) -> tuple:
+    """(parent module, attribute name) of the model's one output layer of type ``kind``
+    (an ``nn.Linear`` with one output, or a :class:`LabelUnits`)."""
+    hits = [(parent, name) for parent in model.modules()
+            for name, child in parent.named_children()
+            if isinstance(child, kind) and (kind is LabelUnits or child.out_features == 1)
+            and not isinstance(parent, LabelUnits)]
+    if len(hits) != 1:
+        raise ConfigError(f"z-scored labels: expected one output layer, found {len(hits)}")
+    return hits[0]
+
+
+def zscore_output(model: torch.nn.Module, mu: float, sigma: float) -> torch.nn.Module:
+    """Wrap ``model``'s output layer (the one ``nn.Linear`` with one output) in
+    :class:`LabelUnits` in place; returns ``model``."""
+    parent, name = _output_slot(model, torch.nn.Linear)
+    setattr(parent, name, LabelUnits(getattr(parent, name), mu, sigma))
+    return model
+
+
+def fold_output(model: torch.nn.Module) -> torch.nn.Module:
+    """Undo :func:`zscore_output` in place, the scale folded into the layer; returns ``model``."""
+    parent, name = _output_slot(model, LabelUnits)
+    setattr(parent, name, getattr(parent, name).folded())
+    return model

@@ -31,16 +31,16 @@ from lib import config
 from lib.data.dataset import FrameSet, TorchFrames, build_frameset, split_train_val, zscore_stats
 from lib.data.framecache import cached_frameset
 from lib.data.photometric import Photometric
-from lib.errors import ConfigError, DataError
-from lib.io import check_writable, output_lock
-from lib.learning.evaluate import metrics, predict_loader
-from lib.learning.levers import (check_schedule, lr_at, make_optimizer, plot_history,
-                                 split_by_time)
+from lib.errors import CheckpointError, ConfigError, DataError
+from lib.io import check_writable, file_digest, output_lock
+from lib.learning.evaluate import metrics, predict_loader, sample_labels
+from lib.learning.levers import (LabelUnits, check_schedule, fold_output, lr_at, make_optimizer,
+                                 plot_history, split_by_time, zscore_output)
 from lib.learning.resume import (_fingerprint, _load_last, _resumed_best, _rng_states,
                                  _set_rng_states, read_state)
 from lib.models import build_model
 from lib.models.checkpoint import (CROP_TEXT, LAST_SUFFIX, TRAIN_STATE_FORMAT, atomic_torch_save,
-                                   last_state_path, save_checkpoint)
+                                   last_state_path, load_checkpoint, plain, save_checkpoint)
 from lib.progress import tqdm
 
 __all__ = ["LAST_SUFFIX", "SEED_MAX", "TrainResult", "check_out", "fit", "last_state_path",
@@ -160,17 +160,26 @@ def _begin(model, optimizer, loader_gen, out: Path, last: Path, fingerprint: dic
                 best_metrics=state["best_metrics"], best_state=best_state, start=state["epoch"])
 
 
+def _plain(model: torch.nn.Module) -> torch.nn.Module:
+    """``model`` as saved: a copy with a z-scored output layer folded back (else itself)."""
+    if any(isinstance(m, LabelUnits) for m in model.modules()):
+        return fold_output(copy.deepcopy(model))
+    return model
+
+
 def train_model(model: torch.nn.Module, train_set, val_set, *, epochs: int, batch_size: int,
                 lr: float, seed: int, out, resume: bool = True, progress: bool = True,
                 meta: dict, schedule: str = "constant", weight_decay: float = 0.0,
-                patience: int = 0) -> TrainResult:
+                patience: int = 0, label_norm: tuple | None = None) -> TrainResult:
     """Train ``model`` (Adam, MSE) for ``epochs``; keep the best-validation checkpoint at ``out``.
 
     Levers: ``schedule`` of the learning rate per step ("constant" | "cosine" | "onecycle",
     :func:`lib.learning.levers.lr_at`, over ``epochs`` epochs); ``weight_decay`` > 0 trains
     with AdamW; ``patience`` > 0 stops early after that many epochs without a better
-    validation loss. A training set with ``set_epoch`` (:class:`TorchFrames`) is told the
-    epoch before each one (its per-sample augmentation draws).
+    validation loss; ``label_norm`` = (mean, std) of the training labels (rad) trains the
+    output layer on z-scored labels (:class:`lib.learning.levers.LabelUnits`, folded back
+    into the layer in every saved checkpoint). A training set with ``set_epoch``
+    (:class:`TorchFrames`) is told the epoch before each one (its per-sample augmentation draws).
 
     ``meta`` holds the :func:`lib.models.checkpoint.save_checkpoint` fields (model_name, model_cfg,
     preprocess, and optionally label_saturation, data_description, init, profile). With
@@ -196,6 +205,8 @@ def train_model(model: torch.nn.Module, train_set, val_set, *, epochs: int, batc
               if v != {"schedule": "constant", "weight_decay": 0.0, "patience": 0}[k]}
     if schedule != "constant":
         levers["epochs"] = int(epochs)   # the schedule spans the epochs: another count, another run
+    if label_norm is not None:
+        levers["label_zscore"] = [float(label_norm[0]), float(label_norm[1])]
     with output_lock(out, "checkpoint"):
         return _train_locked(model, train_set, val_set, epochs=epochs, batch_size=batch_size,
                              lr=lr, seed=seed, out=out, resume=resume, progress=progress, meta=meta,
@@ -206,6 +217,8 @@ def _train_locked(model, train_set, val_set, *, epochs, batch_size, lr, seed, ou
                   progress, meta, levers) -> TrainResult:
     """:func:`train_model` once its arguments are checked and ``out`` is locked."""
     last = last_state_path(out)
+    if "label_zscore" in levers:
+        zscore_output(model, *levers["label_zscore"])
     fingerprint = _fingerprint(model, meta, lr, batch_size, seed, len(train_set), len(val_set),
                                levers)
     optimizer = make_optimizer(model.parameters(), lr, levers.get("weight_decay", 0.0))
@@ -245,7 +258,7 @@ def _train_locked(model, train_set, val_set, *, epochs, batch_size, lr, seed, ou
             if m["mse"] < run.best_val:
                 run.best_val, run.best_epoch, run.best_metrics = m["mse"], epoch, m
                 run.best_state = copy.deepcopy(model.state_dict())
-                save_checkpoint(out, model, **meta, history=run.history, run_id=run.run_id,
+                save_checkpoint(out, _plain(model), **meta, history=run.history, run_id=run.run_id,
                                 metrics={"val": run.best_metrics, "best_epoch": run.best_epoch})
             atomic_torch_save({"format": TRAIN_STATE_FORMAT, "run_id": run.run_id,
                                "fingerprint": fingerprint, "epoch": epoch,
@@ -259,6 +272,8 @@ def _train_locked(model, train_set, val_set, *, epochs, batch_size, lr, seed, ou
     if run.best_state is None:
         raise DataError(f"{out}: no epoch gave a finite validation loss (training diverged?)")
     model.load_state_dict(run.best_state)
+    if "label_zscore" in levers:
+        fold_output(model)
     model.eval()
     if epochs_run:  # the best checkpoint carries the whole history
         save_checkpoint(out, model, **meta, history=run.history, run_id=run.run_id,
@@ -345,11 +360,22 @@ def load_logs(data, size_hw, seq_len, camera, augment, max_frames, topics, progr
                            max_frames=max_frames, topics=topics, progress=progress)
 
 
+def _warm_start(model, model_name: str, path) -> str:
+    """Load the weights of the checkpoint ``path`` into ``model`` (same model and configuration,
+    else CheckpointError naming the file); the run's ``init`` text."""
+    src, ckpt = load_checkpoint(path, expect_model=model_name)
+    if plain(ckpt["model_cfg"]) != plain(model.cfg):
+        raise CheckpointError(f"{path}: warm start needs the configuration {plain(model.cfg)}, "
+                              f"the checkpoint has {plain(ckpt['model_cfg'])}")
+    model.load_state_dict(src.state_dict())
+    return f"warm start: {Path(path).name} sha1 {file_digest(path)[:12]}"
+
+
 def fit(model_name: str, model_cfg: dict | None, data, profile: config.Profile | str | None,
         out, *, camera: str = "both", augment=None, epochs: int | None = None,
         batch_size: int | None = None, lr: float | None = None, seed: int | None = None,
         resume: bool = True, progress: bool = True, topics: dict | None = None,
-        **levers) -> TrainResult:
+        warm_start=None, **levers) -> TrainResult:
     """Train ``model_name`` on ``data`` (paths, DriveLogs or a FrameSet) and save it at ``out``.
 
     Builds the frameset at the model's input size and sequence length (labels saturated to
@@ -359,16 +385,19 @@ def fit(model_name: str, model_cfg: dict | None, data, profile: config.Profile |
     drawn per sample and epoch on the training split alone. Splits by ``profile.val_split``
     with the profile's seed, takes the z-score statistics of the training split, and trains
     with the profile's hyper-parameters and levers (each overridable: epochs, batch_size, lr,
-    and ``levers`` schedule, weight_decay, patience). Real folders given as paths are capped at
+    and ``levers`` schedule, weight_decay, patience, label_zscore: True trains
+    the output layer on z-scored labels). Real folders given as paths are capped at
     ``profile.real_max_frames`` per camera; ``topics`` (image_topic, steering_topic, max_skew_s)
-    say how bags are read.
+    say how bags are read. ``warm_start``: a checkpoint of the same model and configuration
+    whose weights start the training instead of the random initialisation (fine-tuning, e.g.
+    a trunk trained on simulated frames); its file name and digest become the run's ``init``.
     """
     out = check_out(out)  # before any work: a bad output path fails in a second, not an epoch
     if not isinstance(profile, config.Profile):
         profile = config.get_profile(profile)
     seed = _check_seed(profile.seed if seed is None else seed)
     hp = hyperparameters(model_name, profile)
-    unknown = set(levers) - {"schedule", "weight_decay", "patience"}
+    unknown = set(levers) - {"schedule", "weight_decay", "patience", "label_zscore"}
     if unknown:
         raise ConfigError(f"fit: unknown keyword(s) {', '.join(sorted(unknown))}")
     hp.update({k: v for k, v in (("epochs", epochs), ("batch_size", batch_size), ("lr", lr),
@@ -377,6 +406,7 @@ def fit(model_name: str, model_cfg: dict | None, data, profile: config.Profile |
     with output_lock(out, "checkpoint"), config.torch_threads(profile.threads):
         config.seed_everything(seed)
         model = build_model(model_name, **cfg)
+        init = model.init if warm_start is None else _warm_start(model, model_name, warm_start)
         if augment is None:
             augment = model_name == "cnn" or profile.seq_augment
         if augment is True:
@@ -386,11 +416,14 @@ def fit(model_name: str, model_cfg: dict | None, data, profile: config.Profile |
         train_fs, val_fs, description = training_split(fs, model, camera, False, seed, progress,
                                                        profile.val_split)
         mean, std = zscore_stats(train_fs)
+        if hp.pop("label_zscore", False):
+            y = sample_labels(train_fs)
+            hp["label_norm"] = (float(y.mean()), float(y.std()))
         meta = {"model_name": model_name, "model_cfg": model.cfg,
                 "preprocess": {"input_hw": list(model.input_hw), "mean": mean, "std": std,
                                "crop": CROP_TEXT, "seq_len": model.seq_len},
                 "label_saturation": config.STEER_LIMIT, "data_description": description,
-                "init": model.init, "profile": config.profile_dict(profile)}
+                "init": init, "profile": config.profile_dict(profile)}
         return train_model(model, TorchFrames(train_fs, mean, std, seed=seed),
                            TorchFrames(val_fs, mean, std), seed=seed, out=out, resume=resume,
                            progress=progress, meta=meta, **hp)

@@ -7,7 +7,11 @@ validation split carved BY TIME from them (the last 15 % of each run,
 default profile's epoch budget, and prints (and appends to ``runs/study/<model>/study.json``)
 a table: lever, best validation MSE, best epoch, wall and CPU time. ``--score`` evaluates one
 chosen variant's checkpoint once on the test folder (both lenses) and the October folder
-(cross-day, left lens).
+(cross-day, left lens). Variants: profile levers (:data:`VARIANTS`), input sizes
+(:data:`CFG_VARIANTS`), fit levers (:data:`FIT_VARIANTS`: z-scored labels) and warm starts from
+the model trained on the simulated sets (:data:`WARM_VARIANTS`). ``--export`` writes every
+model's latest rows to ``docs/studies/recipe_study.json``, which notebook 04 shows. Errors: one
+line on stderr, exit code 2.
 """
 from __future__ import annotations
 
@@ -19,9 +23,10 @@ import time
 from pathlib import Path
 
 from lib import config
-from lib.errors import ConfigError
+from lib.errors import ConfigError, DataError, RacecarError
 from lib.io import atomic_write
 from lib.learning.train import fit
+from lib.study import zoo
 from lib.study.protocol import predict_checkpoint, real_paths
 
 VARIANTS = {
@@ -41,6 +46,13 @@ CFG_VARIANTS = {
     "cnn": {"input_96": {"input_hw": [96, 96]}},
 }
 """Input-resolution variants per model (model_cfg changes)."""
+FIT_VARIANTS = {"zscore_labels": {"label_zscore": True}}
+"""fit() levers per variant, for every model: the output layer trained on z-scored labels."""
+WARM_VARIANTS = {"cnn_lstm": {"sim_pretrain": "cnn_lstm_sim"},
+                 "cnn_node": {"sim_pretrain": "cnn_node_rk4_sim"}}
+"""Warm-start variants per model: the zoo recipe (trained on notebook 01's simulated sets, both
+lenses) whose checkpoint starts the real training: our stand-in for the paper's ImageNet
+transfer, which cannot be downloaded here."""
 MODEL_CFG = {"cnn": {}, "cnn_lstm": {}, "cnn_node": {"method": "rk4", "mode": "a"}}
 """The Table I configuration of each model."""
 
@@ -59,14 +71,21 @@ def variant_profile(name: str, base: config.Profile) -> config.Profile:
 def run_variant(model: str, name: str, real_root: Path, base: config.Profile,
                 threads: int = 2) -> dict:
     """Train one variant (resumable) and return its study row."""
-    if name not in VARIANTS and name not in CFG_VARIANTS.get(model, {}):
+    warm = WARM_VARIANTS.get(model, {}).get(name)
+    if (name not in VARIANTS and name not in CFG_VARIANTS.get(model, {}) and warm is None
+            and name not in FIT_VARIANTS):
         raise ConfigError(f"unknown variant {name!r} for {model}")
     profile = dataclasses.replace(variant_profile(name, base), threads=threads)
     cfg = {**MODEL_CFG[model], **CFG_VARIANTS.get(model, {}).get(name, {})}
     data = [Path(real_root) / d for d in config.REAL_TRAIN_DIRS]
     out = study_dir(model) / f"{name}.pt"
+    start = None
+    if warm is not None:   # the simulated pretraining is the zoo's model (its cost not counted)
+        with config.torch_threads(threads):
+            start = zoo.ensure(warm, dataclasses.replace(base, threads=threads), progress=False).checkpoint
     t0, c0 = time.perf_counter(), time.process_time()
-    res = fit(model, cfg, data, profile, out, progress=False)
+    res = fit(model, cfg, data, profile, out, progress=False, warm_start=start,
+              **FIT_VARIANTS.get(name, {}))
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     return {"model": model, "lever": name, "val_mse": res.best_val_loss,
             "val_within_5deg": res.val_metrics.get("within_5deg"), "best_epoch": res.best_epoch,
@@ -74,7 +93,9 @@ def run_variant(model: str, name: str, real_root: Path, base: config.Profile,
             "train_s (history)": sum(h["seconds"] for h in res.history),
             "wall_s (this call)": wall, "cpu_s (this call)": cpu,
             "checkpoint": res.checkpoint.name, "changes": {**VARIANTS.get(name, {}),
-                                                             **CFG_VARIANTS.get(model, {}).get(name, {})}}
+                                                             **CFG_VARIANTS.get(model, {}).get(name, {}),
+                                                             **FIT_VARIANTS.get(name, {}),
+                                                             **({"warm_start": warm} if warm else {})}}
 
 
 def score(model: str, name: str, real_root: Path, base: config.Profile) -> dict:
@@ -95,6 +116,71 @@ def _append(model: str, rows: list[dict]) -> None:
     atomic_write(path, json.dumps(old + rows, indent=1, default=str))
 
 
+EXPORT_PATH = Path(__file__).resolve().parents[2] / "docs" / "studies" / "recipe_study.json"
+"""Where ``--export`` writes the study (the file notebook 04 shows)."""
+TABLE_COLUMNS = ("model", "lever", "val_mse", "val_within_5deg", "best_epoch", "epochs",
+                 "cpu_s (this call)")
+"""The columns of :func:`study_table`."""
+
+
+def collected_rows(models=tuple(MODEL_CFG)) -> dict:
+    """The latest training row per (model, lever) and the latest score row per (model, lever)
+    of ``runs/study/<model>/study.json``: {"trained": [...], "scored": [...]}."""
+    trained, scored = {}, {}
+    for model in models:
+        path = study_dir(model) / "study.json"
+        for row in (json.loads(path.read_text()) if path.is_file() else []):
+            (scored if "test" in row else trained)[(row["model"], row["lever"])] = row
+    return {"trained": list(trained.values()), "scored": list(scored.values())}
+
+
+def export(path: Path = EXPORT_PATH, models=tuple(MODEL_CFG), profile: str = "default") -> Path:
+    """Write :func:`collected_rows` with how they were made to ``path`` (DataError when none)."""
+    rows = collected_rows(models)
+    if not rows["trained"]:
+        raise DataError(f"{study_dir('*')}: no study rows to export; run the study first")
+    doc = {"study": "training recipe (lib.study.recipe_study)", "profile": profile,
+           "command": "python -m lib.study.recipe_study --model M --variants ... [--score V]",
+           "validation": "last 15 % of each real training run (split by time); the test folder "
+                         "only in the scored rows", **rows}
+    atomic_write(Path(path), json.dumps(doc, indent=1, default=str) + "\n")
+    return Path(path)
+
+
+def recorded_study(path: Path = EXPORT_PATH) -> dict:
+    """The exported study; DataError naming the file when it is missing or malformed."""
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+        ok = isinstance(doc["trained"], list) and isinstance(doc["scored"], list) and doc["trained"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise DataError(f"{path}: no recipe-study rows ({exc}); run python -m lib.study.recipe_study "
+                        "and --export") from None
+    if not ok:
+        raise DataError(f"{path}: malformed recipe-study rows")
+    return doc
+
+
+def study_table(doc: dict) -> list[dict]:
+    """The trained rows, each model's baseline first, with the change of validation MSE
+    against that model's baseline (%, - = better)."""
+    base = {r["model"]: r["val_mse"] for r in doc["trained"] if r["lever"] == "baseline"}
+    order = {m: i for i, m in enumerate(MODEL_CFG)}
+    rows = sorted(doc["trained"], key=lambda r: (order.get(r["model"], 9), r["lever"] != "baseline",
+                                                  r["val_mse"]))
+    return [{**{k: r.get(k) for k in TABLE_COLUMNS},
+             "vs_baseline_%": (100 * (r["val_mse"] / base[r["model"]] - 1)
+                               if r["model"] in base else None)} for r in rows]
+
+
+def scored_table(doc: dict) -> list[dict]:
+    """The scored rows: test folder (both lenses) and October folder (left lens)."""
+    return [{"model": r["model"], "lever": r["lever"], "test_mse_rad2": r["test"]["mse"],
+             "test_within_5deg_%": r["test"]["within_5deg"],
+             "october_mse_rad2": r["october_left"]["mse"], "october_over_test": r["october_over_test"]}
+            for r in doc["scored"]]
+
+
 def main(argv=None) -> int:
     """Run the study's command line; print one JSON line per row."""
     p = argparse.ArgumentParser(prog="python -m lib.study.recipe_study", description=__doc__)
@@ -103,7 +189,12 @@ def main(argv=None) -> int:
     p.add_argument("--score", default=None, help="score this variant on test + October")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--profile", default="default")
+    p.add_argument("--export", nargs="?", const=str(EXPORT_PATH), default=None, metavar="FILE",
+                   help="write every model's latest rows to FILE (default docs/studies/recipe_study.json) and stop")
     args = p.parse_args(argv)
+    if args.export is not None:
+        print(export(Path(args.export), profile=args.profile))
+        return 0
     root = config.real_data_root()
     if root is None:
         raise ConfigError("set RACECAR_REAL_DATA")
@@ -121,7 +212,17 @@ def main(argv=None) -> int:
     return 0
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+def _cli(argv=None) -> int:
+    """:func:`main` with the project's one-line errors (exit code 2)."""
+    try:
+        return main(argv)
+    except RacecarError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
 
-__all__ = ["CFG_VARIANTS", "VARIANTS", "run_variant", "score", "variant_profile"]
+
+if __name__ == "__main__":
+    sys.exit(_cli())
+
+__all__ = ["EXPORT_PATH", "collected_rows", "export", "recorded_study", "scored_table", "study_table",
+           "CFG_VARIANTS", "FIT_VARIANTS", "VARIANTS", "WARM_VARIANTS", "run_variant", "score", "variant_profile"]

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import bisect
 import shutil
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -16,12 +16,35 @@ import numpy as np
 from lib import cache, config
 from lib.config import Profile, get_profile
 from lib.progress import tqdm
+from lib.control.drivers import HumanDriver
+from lib.sim.calib import CameraGeometry
+from lib.sim.camera import StereoCamera
 from lib.sim.spec import MAX_RUN_S, RunSpec
 from lib.sim.track import load_track
 from lib.sim.world import World
 from lib.study.experts import expert_spec
 from lib.study.grids import build_controller
 from lib.study.recorder import BagRecorder
+
+
+@dataclass(frozen=True)
+class Undo:
+    """Calibration steps to undo while recording (all False / None: the calibrated sets)."""
+
+    geometry: CameraGeometry | None = None
+    """A camera geometry in place of the calibrated one (None: the calibration's)."""
+    timing: bool = False
+    """Exact 40 ms frames and the fixed modelled PD latency, instead of the real runs' frame
+    intervals and the real PD's latency distribution."""
+    raw_frames: bool = False
+    """Store raw images instead of the recorder's JPEG."""
+    person: dict = field(default_factory=dict)
+    """Keyword arguments of the person-like driver in place of its fitted values."""
+
+    def tag(self) -> dict:
+        """A JSON-able description (a manifest's key)."""
+        return {k: (asdict(v) if isinstance(v, CameraGeometry) else v)
+                for k, v in asdict(self).items() if v not in (None, False, {})}
 
 
 @dataclass(frozen=True)
@@ -67,41 +90,51 @@ SKEW_NS = 100_000_000
 
 
 def record_set(spec: RecordSpec, folder: Path, track: str = "paper",
-               speed: float = config.SPEED_LOW) -> list[Path]:
+               speed: float = config.SPEED_LOW, undo: Undo | None = None) -> list[Path]:
     """Record ``spec`` into ``folder`` as one bag per run until ``spec.frames`` are recorded.
 
     The runs have the real car's timing (:func:`lib.study.experts.expert_spec`): the PD sets the
     real PD run's frame intervals and the PD's latency distribution, the human sets the real
     person run's intervals. A run stops once ``frames`` of its images will be paired by the
     reader (the latest command published at or before the image, within SKEW_NS): the first
-    image of a PD run has no command yet, nor has an image after a gap longer than the skew."""
+    image of a PD run has no command yet, nor has an image after a gap longer than the skew.
+    ``undo`` (:class:`Undo`) records with calibration steps undone (the calibration ablation,
+    :mod:`lib.study.calibration_ablation`); None records the calibrated sets."""
     trk = load_track(track)
+    undo = undo or Undo()
     timing = expert_spec("pd" if spec.controller == "pd" else "person")
+    if undo.timing:
+        timing.update(frame_timing="uniform", latency_dist="fixed")
+    camera = StereoCamera(trk, geometry=undo.geometry) if undo.geometry is not None else None
     folder.mkdir(parents=True, exist_ok=True)
     bags, total, run = [], 0, 0
     while total < spec.frames:
         if run >= 20:
             raise RuntimeError(f"{spec.name}: only {total} of {spec.frames} frames after 20 runs")
         seed = spec.seed + run
-        controller = build_controller(spec.controller, trk, seed, speed)
+        controller = (HumanDriver(trk, seed=seed, speed=speed, **undo.person)
+                      if undo.person and spec.controller == "manual"
+                      else build_controller(spec.controller, trk, seed, speed))
         path = folder / f"{spec.name}_{run:02d}"
         rs = RunSpec(trk, speed=speed, laps=10_000, start=(spec.start + 0.37 * run) % 1.0,
                      direction=spec.direction, lighting="constant", seed=seed,
                      max_time_s=min(MAX_RUN_S, (spec.frames - total + 2) * 0.2 + 5.0), **timing)
-        total += _record_run(controller, rs, path, spec.frames - total)
+        total += _record_run(controller, rs, path, spec.frames - total, camera, not undo.raw_frames)
         bags.append(path)
         run += 1
     return bags
 
 
-def _record_run(controller, spec: RunSpec, path: Path, frames: int) -> int:
-    """One recorded run until ``frames`` paired images (or its end): the number paired."""
+def _record_run(controller, spec: RunSpec, path: Path, frames: int, camera=None,
+                compressed: bool = True) -> int:
+    """One recorded run until ``frames`` paired images (or its end): the number paired.
+    ``camera``: the World's camera (None: the calibrated one); ``compressed``: JPEG images."""
     zero_latency = spec.latency_dist == "fixed" and spec.latency_ms == 0
     cams = tuple(getattr(controller, "cameras", ("left", "right")))
     pubs, paired = [], 0
     if callable(getattr(controller, "reset", None)):
         controller.reset()
-    with World(spec, cams, [BagRecorder(path, compressed=True)]) as world:
+    with World(spec, cams, [BagRecorder(path, compressed=compressed)], camera=camera) as world:
         obs = world.reset()
         while not world.done:
             stamp = world.stamp_ns
@@ -115,16 +148,18 @@ def _record_run(controller, spec: RunSpec, path: Path, frames: int) -> int:
 
 
 def ensure_datasets(profile: Profile | None = None, track: str = "paper",
-                    force: bool = False, root: Path | None = None) -> dict[str, list[Path]]:
+                    force: bool = False, root: Path | None = None,
+                    undo: Undo | None = None) -> dict[str, list[Path]]:
     """The simulated data sets of the profile: {set name: [bag paths]}, recorded if missing or stale.
 
     The bags (both lenses, steering, odometry) go under ``root`` (default
     ``<work dir>/data/<profile>``); a manifest ``manifest.json`` there holds the specs and a hash
     of the simulator and controller code; when either changes, the sets are recorded again.
+    ``undo`` records them with calibration steps undone (:class:`Undo`; give another ``root``).
     """
     profile = profile or get_profile()
     root = Path(root) if root is not None else config.data_dir() / profile.name
-    return _ensure_sets(root, record_specs(profile), track, config.SPEED_LOW, force)
+    return _ensure_sets(root, record_specs(profile), track, config.SPEED_LOW, force, undo)
 
 
 FAST_SETS = ("human_ccw_fast", "human_cw_fast")
@@ -151,12 +186,14 @@ def ensure_fast_sets(profile: Profile | None = None, track: str = "paper",
 
 
 def _ensure_sets(root: Path, specs: list[RecordSpec], track: str, speed: float,
-                 force: bool) -> dict[str, list[Path]]:
+                 force: bool, undo: Undo | None = None) -> dict[str, list[Path]]:
     """Record ``specs`` at ``speed`` under ``root`` unless its manifest says they are current."""
     want = {"track": track, "code": cache.code_version(RECORDING_CODE),
             "specs": [asdict(s) for s in specs]}
     if speed != config.SPEED_LOW:
         want["speed"] = speed
+    if undo is not None and undo.tag():
+        want["undo"] = undo.tag()
     manifest = cache.JsonCache(root / "manifest.json", tag=want)
     have = {} if force else manifest.entries()
     if have and all((root / p).exists() for ps in have.values() for p in ps):
@@ -167,7 +204,7 @@ def _ensure_sets(root: Path, specs: list[RecordSpec], track: str, speed: float,
         shutil.rmtree(root)
     sets = {}
     for spec in tqdm(specs, desc="recording data sets"):
-        sets[spec.name] = record_set(spec, root / spec.name, track, speed)
+        sets[spec.name] = record_set(spec, root / spec.name, track, speed, undo)
     manifest.replace({k: [str(p.relative_to(root)) for p in v] for k, v in sets.items()})
     return sets
 
