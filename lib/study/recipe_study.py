@@ -118,9 +118,9 @@ def _append(model: str, rows: list[dict]) -> None:
 
 EXPORT_PATH = Path(__file__).resolve().parents[2] / "docs" / "studies" / "recipe_study.json"
 """Where ``--export`` writes the study (the file notebook 04 shows)."""
-TABLE_COLUMNS = ("model", "lever", "val_mse", "val_within_5deg", "best_epoch", "epochs",
-                 "cpu_s (this call)")
-"""The columns of :func:`study_table`."""
+TABLE_COLUMNS = ("model", "lever", "val_mse", "val_within_5deg", "best_epoch", "epochs")
+"""The columns of :func:`study_table` (beside ``train_s``: the summed wall time of the epochs, one
+thread, two runs sharing the machine's two cores; and ``vs_baseline_%``)."""
 
 
 def collected_rows(models=tuple(MODEL_CFG)) -> dict:
@@ -168,7 +168,7 @@ def study_table(doc: dict) -> list[dict]:
     order = {m: i for i, m in enumerate(MODEL_CFG)}
     rows = sorted(doc["trained"], key=lambda r: (order.get(r["model"], 9), r["lever"] != "baseline",
                                                   r["val_mse"]))
-    return [{**{k: r.get(k) for k in TABLE_COLUMNS},
+    return [{**{k: r.get(k) for k in TABLE_COLUMNS}, "train_s": r.get("train_s (history)"),
              "vs_baseline_%": (100 * (r["val_mse"] / base[r["model"]] - 1)
                                if r["model"] in base else None)} for r in rows]
 
