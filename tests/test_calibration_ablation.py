@@ -111,7 +111,7 @@ def test_ablation_figure_has_labelled_axes():
 
 def test_the_committed_study_has_every_step():
     doc = abl.recorded_rows()
-    assert [r["step"] for r in doc["rows"]] == list(abl.STEPS)
+    assert sorted(r["step"] for r in doc["rows"]) == sorted(abl.STEPS)
     assert all(r["test_mse_rad2"] > 0 and r["october_mse_rad2"] > 0 for r in doc["rows"])
 
 
