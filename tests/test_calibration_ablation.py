@@ -158,3 +158,15 @@ def test_recipe_study_cli_errors_are_one_line(capsys, monkeypatch, tmp_path):
     assert recipe_study._cli(["--model", "cnn", "--variants", "nope"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "unknown variant 'nope' for cnn" in err
+
+
+def test_the_committed_recipe_study_has_a_baseline_per_model():
+    doc = recipe_study.recorded_study()
+    table = recipe_study.study_table(doc)
+    models = {r["model"] for r in table}
+    assert models == set(recipe_study.MODEL_CFG)
+    for m in models:
+        base = [r for r in table if r["model"] == m and r["lever"] == "baseline"]
+        assert len(base) == 1 and base[0]["vs_baseline_%"] == 0.0 and base[0]["val_mse"] > 0
+    assert all(r["test_mse_rad2"] > 0 and r["october_mse_rad2"] > 0
+               for r in recipe_study.scored_table(doc))
