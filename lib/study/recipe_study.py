@@ -10,7 +10,8 @@ chosen variant's checkpoint once on the test folder (both lenses) and the Octobe
 (cross-day, left lens). Variants: profile levers (:data:`VARIANTS`), input sizes
 (:data:`CFG_VARIANTS`), fit levers (:data:`FIT_VARIANTS`: z-scored labels) and warm starts from
 the model trained on the simulated sets (:data:`WARM_VARIANTS`). ``--export`` writes every
-model's latest rows to ``docs/studies/recipe_study.json``, which notebook 04 shows. Errors: one
+model's latest rows to ``docs/studies/recipe_study.json`` (:func:`study_table`,
+:func:`scored_table` format it). Errors: one
 line on stderr, exit code 2.
 """
 from __future__ import annotations
@@ -117,7 +118,7 @@ def _append(model: str, rows: list[dict]) -> None:
 
 
 EXPORT_PATH = Path(__file__).resolve().parents[2] / "docs" / "studies" / "recipe_study.json"
-"""Where ``--export`` writes the study (the file notebook 04 shows)."""
+"""Where ``--export`` writes the study."""
 TABLE_COLUMNS = ("model", "lever", "val_mse", "val_within_5deg", "best_epoch", "epochs")
 """The columns of :func:`study_table` (beside ``train_s``: the summed wall time of the epochs, one
 thread, two runs sharing the machine's two cores; and ``vs_baseline_%``)."""
