@@ -247,9 +247,9 @@ def test_ensure_datasets_records_once(tmp_path, monkeypatch):
     calls = []
     real = recording.record_set
 
-    def counting(spec, folder, track="paper", speed=config.SPEED_LOW):
+    def counting(spec, folder, track="paper", speed=config.SPEED_LOW, undo=None):
         calls.append(spec.name)
-        return real(spec, folder, track, speed)
+        return real(spec, folder, track, speed, undo)
 
     monkeypatch.setattr(recording, "record_set", counting)
     sets = recording.ensure_datasets(TINY, track="oval")
