@@ -170,3 +170,11 @@ def test_the_committed_recipe_study_has_a_baseline_per_model():
         assert len(base) == 1 and base[0]["vs_baseline_%"] == 0.0 and base[0]["val_mse"] > 0
     assert all(r["test_mse_rad2"] > 0 and r["october_mse_rad2"] > 0
                for r in recipe_study.scored_table(doc))
+
+
+def test_cli_defaults_match_the_study():
+    from lib.cli import calibrate
+    assert calibrate.EXPORT_DEFAULT.resolve() == abl.EXPORT_PATH.resolve()
+    parser = __import__("lib.cli", fromlist=["build_parser"]).build_parser()
+    args = parser.parse_args(["calibration-ablation"])
+    assert args.steps.split(",") == list(abl.STEPS)

@@ -21,7 +21,6 @@ from pathlib import Path
 from lib import config
 from lib.errors import ConfigError
 from lib.sim.calib import PATH
-from lib.study import calibration_ablation as ablation
 from lib.study.calibration import build_calibration
 
 
@@ -39,7 +38,12 @@ def _calibrate(args) -> int:
     return 0
 
 
+EXPORT_DEFAULT = config.ROOT / "docs" / "studies" / "calibration_ablation.json"
+"""``--export``'s default file (lib.study.calibration_ablation.EXPORT_PATH)."""
+
+
 def _ablation(args) -> int:
+    from lib.study import calibration_ablation as ablation  # the study's imports only when it runs
     steps = ablation.check_steps([s.strip() for s in args.steps.split(",") if s.strip()])
     if config.real_data_root() is None:
         raise ConfigError("calibration-ablation scores on the real data: set RACECAR_REAL_DATA")
@@ -71,12 +75,12 @@ def register(subparsers) -> None:
     q = subparsers.add_parser("calibration-ablation", help="sim-to-real with one calibration step undone at a time",
                               description=__doc__.split("\n\n")[-1].strip(),
                               formatter_class=argparse.RawDescriptionHelpFormatter)
-    q.add_argument("--steps", default=",".join(ablation.STEPS),
-                   help=f"comma-separated steps (default all: {','.join(ablation.STEPS)})")
+    q.add_argument("--steps", default="calibrated,geometry,timing,jpeg,person",
+                   help="comma-separated steps (default all: calibrated,geometry,timing,jpeg,person)")
     q.add_argument("--profile", choices=tuple(config.PROFILES),
                    help="sizes of the sets and the training (default: $RACECAR_PROFILE or default)")
     q.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
-    q.add_argument("--export", nargs="?", const=str(ablation.EXPORT_PATH), default=None, metavar="FILE",
-                   help=f"also write the rows to FILE (default {ablation.EXPORT_PATH.relative_to(ablation.EXPORT_PATH.parents[2])})")
+    q.add_argument("--export", nargs="?", const=str(EXPORT_DEFAULT), default=None, metavar="FILE",
+                   help="also write the rows to FILE (default docs/studies/calibration_ablation.json)")
     q.add_argument("--quiet", action="store_true", help="no progress bars")
     q.set_defaults(func=_ablation)
