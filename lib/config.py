@@ -222,6 +222,11 @@ class Profile:
     """Decoupled weight decay (AdamW) when > 0; 0 = the paper's Adam."""
     patience: int = 0
     """Early stopping: epochs without a better validation loss before training stops (0 = off)."""
+    label_zscore: bool = True
+    """Train the output layer on z-scored labels (lib.learning.levers.LabelUnits; the scale is
+    folded back into a plain Linear in the saved checkpoint). The recipe study's one lever that
+    lowered every model's validation MSE (docs/studies/recipe_study.json); False = the paper's
+    loss on radians."""
     seq_augment: bool = False
     """Whether the sequence models get the photometric augmentation too (the CNN always does)."""
     jitter: tuple = (0.0, 0.0, 0.0)
@@ -279,7 +284,7 @@ PROFILES = {
         stacked_input=(33, 100), real_max_frames=0,
         dagger_iterations=3, dagger_rollout_s=5.0, dagger_starts=(0.0,), dagger_random_tracks=1,
         dagger_epochs=3, dagger_eval_laps=2),
-    "paper": Profile(name="paper"),
+    "paper": Profile(name="paper", label_zscore=False),
 }
 """The three profiles by name."""
 

@@ -218,7 +218,9 @@ def test_fit_warm_start_loads_the_weights_and_names_them(tmp_path):
     with pytest.raises(CheckpointError, match="warm start needs the configuration"):
         fit("cnn_node", {"method": "euler"}, logs, "smoke", tmp_path / "x.pt",
             warm_start=src.checkpoint, **kw)
-    zs = fit("cnn_node", {}, logs, "smoke", tmp_path / "zs.pt", label_zscore=True, **kw)
-    assert read_checkpoint(tmp_path / "zs.pt", "cnn_node")["state_dict"].keys() == \
+    # the smoke profile trains on z-scored labels (cold); the paper's loss on radians (rad) saves
+    # the same layout
+    rad = fit("cnn_node", {}, logs, "smoke", tmp_path / "rad.pt", label_zscore=False, **kw)
+    assert read_checkpoint(tmp_path / "rad.pt", "cnn_node")["state_dict"].keys() == \
         read_checkpoint(tmp_path / "cold.pt", "cnn_node")["state_dict"].keys()
-    assert zs.history[0]["train_loss"] != cold.history[0]["train_loss"]
+    assert rad.history[0]["train_loss"] != cold.history[0]["train_loss"]

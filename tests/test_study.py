@@ -160,8 +160,11 @@ def test_closed_loop_grid_runs_then_reads_its_cache(tmp_path, monkeypatch):
     assert load_grid("Human", SMOKE) == rows
     assert load_grid("Nobody", SMOKE) is None
 
-    # a latency within the same physics step gives the same run: read back
-    assert closed_loop_grid("manual", "Human", **{**kw, "latency_ms": config.PD_LATENCY_MS + 1.0}) == rows
+    # a latency within the same physics step gives the same run: read back (30 + 20 ms is 10 steps
+    # exactly, and the delay rounds up: 49 ms is 10 steps too, 51 ms 11)
+    assert closed_loop_grid("manual", "Human", **{**kw, "latency_ms": config.PD_LATENCY_MS - 1.0}) == rows
+    with pytest.raises(AssertionError, match="ran again"):
+        closed_loop_grid("manual", "Human", **{**kw, "latency_ms": config.PD_LATENCY_MS + 1.0})
     # anything that decides the result misses the cache
     for change in ({"laps": 2}, {"latency_ms": 50.0}, {"track": "paper"},
                    {"conds": [dataclasses.replace(FAST, start=0.5)]},
@@ -385,7 +388,8 @@ def test_compare_controllers_labels_and_latency(tmp_path, monkeypatch):
     monkeypatch.setattr(grids, "closed_loop_grid",
                         lambda spec, label, conds, profile=None, latency_ms=0, **kw:
                         seen.append((spec, label, latency_ms)) or [{"controller": label}])
-    monkeypatch.setattr(grids, "policy_latency_ms", lambda path: {"mean_ms": 2.34})
+    # the closed loop drives with the median (a busy machine's slow calls move the mean)
+    monkeypatch.setattr(timing, "policy_latency_ms", lambda path: {"mean_ms": 9.87, "median_ms": 2.34})
     rows = grids.compare_controllers({"PD": "pd", "Net": tmp_path / "m.pt"}, [FAST], SMOKE)
     assert rows == [{"controller": "PD"}, {"controller": "Net"}]
     assert seen == [("pd", "PD", config.PD_LATENCY_MS), (f"model:{tmp_path / 'm.pt'}", "Net", 2.3)]

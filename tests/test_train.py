@@ -135,10 +135,11 @@ def test_training_split_augments_train_only():
     assert "brightness x3" in text and f"{len(train)} train / {len(val)} validation" in text
 
 
-def test_fit_real_model_resumes_bit_for_bit(tmp_path):
+@pytest.mark.parametrize("zscore", [True, False])  # the smoke profile's z-scored labels, and off
+def test_fit_real_model_resumes_bit_for_bit(tmp_path, zscore):
     from lib.learning.train import fit
 
-    kw = dict(batch_size=16, progress=False)
+    kw = dict(batch_size=16, progress=False, label_zscore=zscore)
     logs = synthetic_logs()
     cfg = {}  # the smoke profile's input size for a stacked mode (a) model
     fit("cnn_node", cfg, logs, "smoke", tmp_path / "a.pt", epochs=1, **kw)
@@ -166,8 +167,11 @@ def test_profile_model_cfg_picks_the_input_size():
     assert profile_model_cfg("cnn_node", {"mode": "b"}, p)["input_hw"] == list(p.seq_input)
     assert profile_model_cfg("cnn_lstm", {"input_hw": [10, 20]}, p)["input_hw"] == [10, 20]
     paper = config.PROFILES["paper"]
-    levers = {"schedule": "constant", "weight_decay": 0.0, "patience": 0}
+    levers = {"schedule": "constant", "weight_decay": 0.0, "patience": 0, "label_zscore": False}
     # the CNN's x3 brightness is drawn per epoch: 3 epochs now are one epoch of old
     assert hyperparameters("cnn", paper) == {"epochs": 45, "batch_size": 128, "lr": 1e-3, **levers}
     assert hyperparameters("cnn_node", paper) == {"epochs": 100, "batch_size": 256, "lr": 1e-3,
                                                   **levers}
+    # the smoke and default profiles train on z-scored labels; the paper profile, as the paper, not
+    assert hyperparameters("cnn_lstm", p)["label_zscore"] is True
+    assert hyperparameters("cnn", config.PROFILES["smoke"])["label_zscore"] is True

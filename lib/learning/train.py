@@ -257,8 +257,9 @@ def _train_locked(model, train_set, val_set, *, epochs, batch_size, lr, seed, ou
                                 "seconds": time.perf_counter() - t0})
             if m["mse"] < run.best_val:
                 run.best_val, run.best_epoch, run.best_metrics = m["mse"], epoch, m
-                run.best_state = copy.deepcopy(model.state_dict())
-                save_checkpoint(out, _plain(model), **meta, history=run.history, run_id=run.run_id,
+                plain = _plain(model)   # best_state in the saved layout, as a resumed one
+                run.best_state = copy.deepcopy(plain.state_dict())
+                save_checkpoint(out, plain, **meta, history=run.history, run_id=run.run_id,
                                 metrics={"val": run.best_metrics, "best_epoch": run.best_epoch})
             atomic_torch_save({"format": TRAIN_STATE_FORMAT, "run_id": run.run_id,
                                "fingerprint": fingerprint, "epoch": epoch,
@@ -271,9 +272,9 @@ def _train_locked(model, train_set, val_set, *, epochs, batch_size, lr, seed, ou
         bar.close()
     if run.best_state is None:
         raise DataError(f"{out}: no epoch gave a finite validation loss (training diverged?)")
-    model.load_state_dict(run.best_state)
     if "label_zscore" in levers:
         fold_output(model)
+    model.load_state_dict(run.best_state)   # the saved layout (a z-scored layer folded back)
     model.eval()
     if epochs_run:  # the best checkpoint carries the whole history
         save_checkpoint(out, model, **meta, history=run.history, run_id=run.run_id,
@@ -294,7 +295,7 @@ def hyperparameters(model_name: str, profile: config.Profile) -> dict:
     return {"epochs": 3 * profile.cnn_epochs if cnn else profile.seq_epochs,
             "batch_size": profile.cnn_batch if cnn else profile.seq_batch, "lr": profile.lr,
             "schedule": profile.lr_schedule, "weight_decay": profile.weight_decay,
-            "patience": profile.patience}
+            "patience": profile.patience, "label_zscore": profile.label_zscore}
 
 
 def profile_model_cfg(model_name: str, model_cfg: dict | None, profile: config.Profile) -> dict:

@@ -2,8 +2,9 @@
 
 Timing of control step k (t_k = k * DT): the car's state at t_k is observed and the requested
 lenses are rendered from it; the controller's command is published at t_k + latency and takes
-effect (the servo's set point changes) at t_k + latency + actuation, rounded to the physics step
-(1/200 s) - a delay line in physics steps. Before the first command arrives the servo holds 0.
+effect (the servo's set point changes) at t_k + latency + actuation, from the first physics step
+(1/200 s) at or after that moment - a delay line in physics steps
+(:func:`delay_substeps`). Before the first command arrives the servo holds 0.
 Publications keep their order: a command is never published before the previous one (a PD
 processes its frames one after the other).
 
@@ -260,7 +261,7 @@ class World:
             pub_ns = self._pub_ns               # published in order: waits for the previous one
             lat = (pub_ns - stamp) / 1e9
         self._pub_ns = pub_ns
-        due = self.n_sub + int(round((lat + self._act_s) * carmod.PHYSICS_HZ))
+        due = self.n_sub + delay_substeps(lat + self._act_s)
         if self.pending and due < self.pending[-1][0]:
             due = self.pending[-1][0]           # commands never overtake each other
         self.pending.append((due, cmd))
@@ -399,6 +400,12 @@ class World:
             o.on_frame(self.k, stamp, images, st)
         self.obs = Observation(self.t, images.get("left"), images.get("right"), st)
         return self.obs
+
+
+def delay_substeps(delay_s: float) -> int:
+    """Physics steps from a capture until a command ``delay_s`` later acts: the first step at or
+    after that moment (ceil, with 1e-6 of a step as float slack: 50 ms is exactly 10 steps)."""
+    return math.ceil(delay_s * carmod.PHYSICS_HZ - 1e-6)
 
 
 def run_closed_loop(controller, spec=None, *, observers=(), keep_frames: int = 0,

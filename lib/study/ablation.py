@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from lib.config import Profile, get_profile
 from lib.study import grids, protocol, zoo
-from lib.study.timing import policy_latency_ms
+from lib.study.timing import drive_latency_ms
 
 
 def model_rows(models: dict, test_logs: list, test_key: str, camera: str,
@@ -18,7 +18,7 @@ def model_rows(models: dict, test_logs: list, test_key: str, camera: str,
 
     Each model is trained (or loaded) through :func:`lib.study.zoo.ensure`, scored on
     ``test_logs`` (lenses ``camera``; metrics cached under ``test_key``) and driven over ``conds``
-    with its measured 1-thread policy latency. The grid's label is ``labels[name]`` when given
+    with its drive latency (lib.study.timing.drive_latency_ms). The grid's label is ``labels[name]`` when given
     (so runs an earlier cell made under that label are reused), else ``"ablation <name>"``.
     Columns: input, the zoo key, test MSE (rad²) and % within 5°, full runs over runs — per
     direction when ``by_direction`` — mean laps and mean |CTE| (m).
@@ -30,7 +30,7 @@ def model_rows(models: dict, test_logs: list, test_key: str, camera: str,
         zoo.ensure(key, profile, progress=False)
         path = zoo.checkpoint_path(key, profile)
         m = protocol.evaluate_cached(path, test_logs, test_key, camera)
-        lat = round(policy_latency_ms(path)["mean_ms"], 1)
+        lat = drive_latency_ms(path)
         grid = grids.closed_loop_grid(f"model:{path}", labels.get(name, f"ablation {name}"),
                                       conds, profile, latency_ms=lat, progress=False)
         row = {"input": name, "model": key, "sim test mse_rad2": m["mse"],

@@ -34,7 +34,7 @@ from lib.progress import interactive, tqdm
 from lib.study import dagger_rollout as ro
 from lib.study.grids import aggregate, closed_loop_grid, conditions
 from lib.study.recording import ensure_datasets
-from lib.study.timing import policy_latency_ms
+from lib.study.timing import drive_latency_ms
 from lib.study.zoo import sim_test_logs
 
 STATE_FILE = "state.json"
@@ -98,7 +98,7 @@ def evaluate_iteration(ckpt: Path, profile: Profile, label: str, workers: int = 
     0.6 and 1.2 m/s (paper track, both directions, the profile's starts, constant lighting,
     ``dagger_eval_laps`` laps): one flat dict."""
     test = evaluate_checkpoint(ckpt, sim_test_logs(profile, "left"), camera="left", progress=False)
-    lat = round(policy_latency_ms(ckpt)["mean_ms"], 1)
+    lat = drive_latency_ms(ckpt)
     out = {"test_mse": test["mse"], "test_rmse_deg": test["rmse_deg"],
            "test_within_5deg": test["within_5deg"], "latency_ms": lat}
     if not closed_loop:

@@ -19,7 +19,7 @@ from lib.study import dagger_rollout as ro
 from lib.study.dagger import evaluate_iteration, iteration_checkpoint, run_dir_for
 from lib.study.grids import aggregate, closed_loop_grid, conditions
 from lib.study.recording import ensure_datasets
-from lib.study.timing import policy_latency_ms
+from lib.study.timing import drive_latency_ms
 from lib.study.zoo import ensure, recipe
 
 ENRICHED = {"cnn_lstm": "cnn_lstm_sim", "cnn": None, "cnn_node": "cnn_node_rk4_sim"}
@@ -139,7 +139,7 @@ def generalisation_rows(checkpoints: dict, tracks: list[str], profile: Profile |
     conds = conditions(p, speeds=config.SPEEDS, starts=p.starts[:1], lightings=("varied",))
     rows = []
     for label, ckpt in checkpoints.items():
-        lat = round(policy_latency_ms(ckpt)["mean_ms"], 1)
+        lat = drive_latency_ms(ckpt)
         for track in tracks:
             grid = closed_loop_grid(f"model:{ckpt}", f"{label}@{track}", conds, p, track=track,
                                     laps=laps, latency_ms=lat, workers=workers, progress=False)
@@ -186,7 +186,7 @@ def headline_rows(checkpoints: dict, profile: Profile | None = None, laps: int |
     laps = min(HEADLINE_LAPS, p.laps) if laps is None else laps
     rows = []
     for label, ckpt in checkpoints.items():
-        lat = round(policy_latency_ms(ckpt)["mean_ms"], 1)
+        lat = drive_latency_ms(ckpt)
         grid = closed_loop_grid(f"model:{ckpt}", f"headline {label}", conds, p, laps=laps,
                                 latency_ms=lat, workers=workers, progress=False)
         for agg in aggregate(grid, by=("speed",)):

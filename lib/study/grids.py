@@ -19,11 +19,10 @@ from lib.config import Profile, get_profile
 from lib.control import make_controller
 from lib.control.pd import PDController
 from lib.io import file_digest
-from lib.sim.car import PHYSICS_HZ
 from lib.sim.trackgen import resolve_track
-from lib.sim.world import run_closed_loop
+from lib.sim.world import delay_substeps, run_closed_loop
 from lib.study.executor import map_jobs
-from lib.study.timing import policy_latency_ms
+from lib.study.timing import drive_latency_ms
 
 DIRECTIONS = ("ccw", "cw")
 """Both driving directions on a track."""
@@ -110,7 +109,7 @@ def _spec_key(spec) -> str:
 
 def delay_steps(latency_ms: float, actuation_ms: float) -> int:
     """Physics steps between a frame and its command reaching the servo: what a delay decides."""
-    return int(round((latency_ms + actuation_ms) / 1000.0 * PHYSICS_HZ))
+    return delay_substeps((latency_ms + actuation_ms) / 1000.0)
 
 
 def closed_loop_grid(spec, label: str, conds: list[Condition] | None = None,
@@ -228,13 +227,14 @@ def compare_controllers(specs: dict, conds: list[Condition], profile: Profile | 
                         **grid_kw) -> list[dict]:
     """Closed-loop grid rows of several controllers: {label: "pd" | checkpoint path}.
 
-    Checkpoints drive as ``model:<path>`` with their measured 1-thread policy latency; the PD
+    Checkpoints drive as ``model:<path>`` with their drive latency
+    (:func:`lib.study.timing.drive_latency_ms`); the PD
     with config.PD_LATENCY_MS. Runs cached by earlier notebooks under the same label are reused.
     """
     rows = []
     for label, spec in specs.items():
         if isinstance(spec, (str, Path)) and str(spec).endswith(".pt"):
-            lat = round(policy_latency_ms(spec)["mean_ms"], 1)
+            lat = drive_latency_ms(spec)
             spec = f"model:{spec}"
         else:
             lat = config.PD_LATENCY_MS

@@ -64,9 +64,10 @@ def study_dir(model: str) -> Path:
 
 
 def variant_profile(name: str, base: config.Profile) -> config.Profile:
-    """``base`` with the variant's levers and the split by time."""
+    """``base`` with the variant's levers and the split by time. The study's baseline is the
+    paper's loss on radians (``label_zscore=False``): z-scored labels are one of its levers."""
     changes = {k: v for k, v in VARIANTS.get(name, {}).items()}
-    return dataclasses.replace(base, val_split="time", **changes)
+    return dataclasses.replace(base, val_split="time", label_zscore=False, **changes)
 
 
 def run_variant(model: str, name: str, real_root: Path, base: config.Profile,

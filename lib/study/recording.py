@@ -81,7 +81,8 @@ def record_specs(profile: Profile | None = None) -> list[RecordSpec]:
             RecordSpec("human_cw", "manual", p.human_frames, "cw", 0.75, s + 400)]
 
 
-RECORDING_CODE = ("sim", "control", "config.py", "data", "study/recorder.py")
+RECORDING_CODE = ("sim", "control", "config.py", "data", "study/recorder.py", "study/recording.py",
+                  "study/experts.py")
 """Parts of lib whose change makes recorded data stale."""
 
 

@@ -51,6 +51,14 @@ def policy_latency_ms(checkpoint, n: int = 60, track: str = "paper", threads: in
     return result
 
 
+def drive_latency_ms(checkpoint) -> float:
+    """The latency a checkpoint's policy drives the closed loop with, ms: the median of
+    :func:`policy_latency_ms` (robust to a busy machine's slow calls, unlike the mean), to 0.1 ms.
+    The World applies a command at the first physics step at or after publication + actuation,
+    so a latency well inside one 5 ms step gives the same runs on a faster or slower CPU."""
+    return round(policy_latency_ms(checkpoint)["median_ms"], 1)
+
+
 def _median_ms(fn, n: int, warmup: int = 5) -> float:
     """Median wall time of ``fn()`` over ``n`` calls after ``warmup`` calls, ms."""
     for _ in range(warmup):
