@@ -224,3 +224,28 @@ def test_fit_warm_start_loads_the_weights_and_names_them(tmp_path):
     assert read_checkpoint(tmp_path / "rad.pt", "cnn_node")["state_dict"].keys() == \
         read_checkpoint(tmp_path / "cold.pt", "cnn_node")["state_dict"].keys()
     assert rad.history[0]["train_loss"] != cold.history[0]["train_loss"]
+
+
+def test_study_warm_start_uses_the_zoo_model_of_the_base_profile(tmp_path, monkeypatch):
+    """The sim-pretrained start is the notebooks' own checkpoint: trained with the base profile's
+    threads, whatever --threads the study runs with (another thread count is another model)."""
+    from types import SimpleNamespace
+
+    from lib.study import recipe_study, zoo
+
+    base = config.PROFILES["smoke"]
+    seen = {}
+    monkeypatch.setattr(zoo, "ensure", lambda key, profile, progress: seen.update(key=key, profile=profile)
+                        or SimpleNamespace(checkpoint=tmp_path / "sim.pt"))
+
+    def fake_fit(model, cfg, data, profile, out, **kw):
+        seen.update(threads=profile.threads, warm=kw["warm_start"])
+        return SimpleNamespace(best_val_loss=1e-3, val_metrics={"within_5deg": 90.0}, best_epoch=1,
+                               history=[{"seconds": 1.0}], checkpoint=out)
+
+    monkeypatch.setattr(recipe_study, "fit", fake_fit)
+    monkeypatch.setenv("RACECAR_WORKDIR", str(tmp_path))
+    row = recipe_study.run_variant("cnn_lstm", "sim_pretrain", tmp_path, base, threads=1)
+    assert seen["key"] == "cnn_lstm_sim" and seen["profile"] is base and base.threads == 2
+    assert seen["threads"] == 1 and seen["warm"] == tmp_path / "sim.pt"   # the study's own run: 1 thread
+    assert row["changes"] == {"warm_start": "cnn_lstm_sim"}

@@ -83,8 +83,9 @@ def run_variant(model: str, name: str, real_root: Path, base: config.Profile,
     out = study_dir(model) / f"{name}.pt"
     start = None
     if warm is not None:   # the simulated pretraining is the zoo's model (its cost not counted)
-        with config.torch_threads(threads):
-            start = zoo.ensure(warm, dataclasses.replace(base, threads=threads), progress=False).checkpoint
+        # the zoo's own recipe, threads included: its checkpoint is shared with the notebooks, and
+        # a model trained with another thread count is another model (not bit-identical)
+        start = zoo.ensure(warm, base, progress=False).checkpoint
     t0, c0 = time.perf_counter(), time.process_time()
     res = fit(model, cfg, data, profile, out, progress=False, warm_start=start,
               **FIT_VARIANTS.get(name, {}))
