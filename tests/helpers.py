@@ -258,3 +258,11 @@ def stripe(img: np.ndarray, x0: int, x1: int, y0: int, y1: int, color=TAPE) -> n
     """Paint columns [x0, x1) of rows [y0, y1) in ``color``; returns img."""
     img[y0:y1, x0:x1] = color
     return img
+
+
+def thread_counts(_job=None) -> tuple[int, int]:
+    """(OpenCV threads, torch threads) of the process that runs it (a job for executor tests)."""
+    import cv2
+    import torch
+
+    return cv2.getNumThreads(), torch.get_num_threads()

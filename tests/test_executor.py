@@ -42,3 +42,21 @@ def test_the_scheduler_comes_from_the_environment(monkeypatch):
     monkeypatch.setenv(executor.SCHEDULER_ENV, "tcp://127.0.0.1:9")   # nothing listens there
     with pytest.raises(ConfigError, match=r"RACECAR_DASK_SCHEDULER=tcp://127\.0\.0\.1:9: no Dask"):
         executor.dask_client(timeout_s=1)
+
+
+def test_local_workers_run_one_thread_each_and_the_caller_keeps_its_own():
+    import cv2
+    import torch
+
+    from helpers import thread_counts
+
+    before = thread_counts()
+    torch.set_num_threads(2)
+    cv2.setNumThreads(2)
+    try:
+        assert executor.map_jobs(thread_counts, [0, 1], workers=2, progress=False) == [(1, 1)] * 2
+        assert executor.map_jobs(thread_counts, [0], workers=1, progress=False) == [(1, 1)]
+        assert thread_counts() == (2, 2)      # restored after the in-process jobs
+    finally:
+        cv2.setNumThreads(before[0])
+        torch.set_num_threads(before[1])

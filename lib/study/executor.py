@@ -34,12 +34,37 @@ def dask_client(address: str | None = None, timeout_s: float = 10.0):
         raise ConfigError(f"{SCHEDULER_ENV}={address}: no Dask scheduler answers ({exc})") from None
 
 
+def one_thread() -> tuple[int, int]:
+    """Give this process one OpenCV and one torch thread; returns the previous (cv2, torch) counts.
+
+    The local engine's unit of parallelism is the process: a run rendering with OpenCV's own
+    threads takes both cores for about 15 % less wall time, so two such workers fight over
+    the cores and one of them is no baseline. One thread each changes no result (rendering
+    and inference give the same numbers on any thread count)."""
+    import cv2  # lazily: only the local engine's workers need it
+    import torch
+
+    before = (cv2.getNumThreads(), torch.get_num_threads())
+    cv2.setNumThreads(1)
+    torch.set_num_threads(1)
+    return before
+
+
+def _restore_threads(before: tuple[int, int]) -> None:
+    import cv2
+    import torch
+
+    cv2.setNumThreads(before[0])
+    torch.set_num_threads(before[1])
+
+
 def map_jobs(fn: Callable, jobs: Sequence, workers: int = 2, client=None, desc: str = "",
              progress: bool = True) -> list:
     """``[fn(job) for job in jobs]``, in that order, on the chosen engine, with a progress bar.
 
     client: a ``dask.distributed.Client`` (e.g. on a ``LocalCluster``) — else the scheduler of
-    ``$RACECAR_DASK_SCHEDULER`` — else ``workers`` spawned local processes (1 = in this process).
+    ``$RACECAR_DASK_SCHEDULER`` — else ``workers`` spawned local processes (1 = in this process),
+    each with one OpenCV and one torch thread (:func:`one_thread`): ``workers`` cores.
     ``fn`` must be importable by name (a module-level function) for the pools.
     """
     jobs = list(jobs)
@@ -58,16 +83,20 @@ def map_jobs(fn: Callable, jobs: Sequence, workers: int = 2, client=None, desc: 
                 bar.update()
             return results
         if workers > 1 and len(jobs) > 1:
-            with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+            with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
+                                     initializer=one_thread) as pool:
                 results = []
                 for r in pool.map(fn, jobs):
                     results.append(r)
                     bar.update()
                 return results
-        results = []
-        for job in jobs:
-            results.append(fn(job))
-            bar.update()
+        results, before = [], one_thread()
+        try:
+            for job in jobs:
+                results.append(fn(job))
+                bar.update()
+        finally:
+            _restore_threads(before)
         return results
     finally:
         bar.close()
