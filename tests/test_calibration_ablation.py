@@ -85,8 +85,10 @@ def _doc(profile="default"):
 
 def test_recorded_rows_export_and_agreement(tmp_path):
     path = tmp_path / "a.json"
-    with pytest.raises(DataError, match="a.json: no calibration-ablation rows"):
+    with pytest.raises(DataError, match="a.json: no study rows .*calibration-ablation --export"):
         abl.recorded_rows(path)
+    with pytest.raises(DataError, match="run python -m lib.study.timing_study --export"):
+        abl.recorded_rows(path, "python -m lib.study.timing_study --export")
     path.write_text(json.dumps({"rows": [{"step": "x"}]}))
     with pytest.raises(DataError, match="malformed"):
         abl.recorded_rows(path)

@@ -128,17 +128,26 @@ def run_step(name: str, profile: Profile | None = None, real_root: Path | None =
         raise ConfigError("the calibration ablation scores on the real data: set RACECAR_REAL_DATA")
     t0, c0 = time.perf_counter(), time.process_time()
     sets = step_sets(name, profile)
+    row = train_and_score(sets, step_checkpoint(name, profile), Path(root), profile, progress)
+    return {"step": name, "undone": STEPS[name].description, **row,
+            "cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0}
+
+
+def train_and_score(sets: dict[str, list[Path]], ckpt: Path, real_root: Path,
+                    profile: Profile, progress: bool = True, seed: int | None = None) -> dict:
+    """Train (or load) the CNN-LSTM of :data:`BASE_RECIPE` on ``sets``' :data:`TRAIN_SETS` at
+    ``ckpt`` and score it on the real test folder (both lenses) and the October folder (left
+    lens); with the label statistics of the PD and person-like sets (the ablation's columns).
+    ``seed``: the training's seed (None: the profile's)."""
     r = zoo.recipe(BASE_RECIPE)
     data = load_logs([p for n in TRAIN_SETS for p in sets[n]], r.camera)
-    ckpt = step_checkpoint(name, profile)
-    res = fit(r.model, dict(r.cfg), data, profile, ckpt, camera=r.camera, progress=progress)
-    real = real_results(ckpt, Path(root), profile)
+    res = fit(r.model, dict(r.cfg), data, profile, ckpt, camera=r.camera, progress=progress,
+              seed=seed)
+    real = real_results(ckpt, Path(real_root), profile)
     test, oct_ = real["test, both lenses"], real["cross-day (left)"]
-    return {"step": name, "undone": STEPS[name].description,
-            "test_mse_rad2": test["mse"], "test_within_5deg_%": test["within_5deg"],
+    return {"test_mse_rad2": test["mse"], "test_within_5deg_%": test["within_5deg"],
             "october_mse_rad2": oct_["mse"], "october_within_5deg_%": oct_["within_5deg"],
-            "val_mse_rad2 (sim)": res.best_val_loss, **_label_row(sets),
-            "cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0}
+            "val_mse_rad2 (sim)": res.best_val_loss, **_label_row(sets)}
 
 
 def run_ablation(steps=tuple(STEPS), profile: Profile | None = None,
@@ -174,18 +183,19 @@ def export(rows: list[dict], profile: Profile, path: Path = EXPORT_PATH) -> Path
     return Path(path)
 
 
-def recorded_rows(path: Path = EXPORT_PATH) -> dict:
-    """The exported study ({"profile", "command", "rows", ...}); DataError naming the file when
-    it is missing or malformed."""
+def recorded_rows(path: Path = EXPORT_PATH,
+                  command: str = "python -m lib calibration-ablation --export") -> dict:
+    """The exported study ({"profile", "command", "rows", ...}) at ``path``, written by
+    ``command`` (this ablation's, or :mod:`lib.study.timing_study`'s in the same row format);
+    DataError naming the file when it is missing or malformed."""
     path = Path(path)
     try:
         doc = json.loads(path.read_text())
         rows = doc["rows"]
     except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise DataError(f"{path}: no calibration-ablation rows ({exc}); "
-                        "run python -m lib calibration-ablation --export") from None
+        raise DataError(f"{path}: no study rows ({exc}); run {command}") from None
     if not rows or any("step" not in r or "test_mse_rad2" not in r for r in rows):
-        raise DataError(f"{path}: malformed calibration-ablation rows")
+        raise DataError(f"{path}: malformed study rows")
     return doc
 
 
@@ -228,4 +238,5 @@ def ablation_figure(rows: list[dict], constant_mse: float | None = None):
 
 
 __all__ = ["STEPS", "Step", "ablation_figure", "agreement", "check_steps", "export", "recorded_rows",
-           "run_ablation", "run_step", "step_checkpoint", "step_sets", "with_ratios"]
+           "run_ablation", "run_step", "step_checkpoint", "step_sets", "train_and_score",
+           "with_ratios"]
