@@ -128,3 +128,28 @@ def test_detector_jitter_measures_a_known_frame_to_frame_shift():
     assert j["robust_sd_d2_px"] == pytest.approx(1.4826 * 2 * a, rel=0.15)
     gaps = study.detector_jitter(shaken, np.arange(12) * 0.1, real=False)
     assert np.isnan(gaps["mean_abs_step_px"]) and np.isnan(gaps["robust_sd_d2_px"])
+
+
+def test_mixed_row_takes_the_pd_set_of_one_step_and_the_person_sets_of_the_other(monkeypatch,
+                                                                                   tmp_path):
+    from lib.study import calibration_ablation
+    monkeypatch.setenv("RACECAR_WORKDIR", str(tmp_path))
+    fake = {name: {s: [f"{name}/{s}"] for s in ("pd_train", "pd_test", "human_ccw", "human_cw")}
+            for name in ("timing", "calibrated")}
+    seen = {}
+
+    def train_and_score(sets, ckpt, root, profile, progress=True, seed=None):
+        seen.update(sets=sets, ckpt=ckpt, seed=seed)
+        return {"test_mse_rad2": 1.0, "october_mse_rad2": 2.0}
+
+    monkeypatch.setattr(calibration_ablation, "step_sets", lambda name, p=None: fake[name])
+    monkeypatch.setattr(calibration_ablation, "train_and_score", train_and_score)
+    profile = config.get_profile("smoke")
+    row = study.mixed_row("timing", "calibrated", profile, real_root=tmp_path, seed=1)
+    assert seen["sets"]["pd_train"] == ["timing/pd_train"]
+    assert seen["sets"]["human_ccw"] == ["calibrated/human_ccw"]
+    assert seen["sets"]["human_cw"] == ["calibrated/human_cw"]
+    assert seen["ckpt"].name == "cnn_lstm_sim-pd_timing-person_calibrated-seed1.pt"
+    assert row["step"] == "pd:timing, person:calibrated" and row["seed"] == seen["seed"] == 1
+    with pytest.raises(ConfigError, match="unknown calibration step"):
+        study.mixed_row("lens", "calibrated", profile, real_root=tmp_path)

@@ -79,29 +79,44 @@ def async_sets(profile: Profile | None = None, fps: float = ZED_FPS,
     return sets
 
 
-def run_async(profile: Profile | None = None, fps: float = ZED_FPS, real_root: Path | None = None,
-              progress: bool = True, seed: int | None = None) -> dict:
-    """Record (or reuse) the camera-rate PD set, train the CNN-LSTM and score it: one row in the
-    calibration ablation's format (``step`` = ``async_pd_<fps>fps``, ``seed`` = the training's
-    seed; None: the profile's, the recorded sets are the same for every training seed)."""
+def _checkpoint(profile: Profile, name: str | None, seed: int) -> Path:
+    """Where a row's CNN-LSTM is kept, beside the ablation's (``name`` None: the calibrated sets,
+    at the profile's seed ``cnn_lstm_sim`` itself)."""
+    from lib.study import calibration_ablation as ab
+    from lib.study import zoo
+    if name is None and seed == profile.seed:
+        return zoo.checkpoint_path(ab.BASE_RECIPE, profile)
+    tag = "" if seed == profile.seed else f"-seed{seed}"
+    return (config.runs_dir() / profile.name / f"sim-{data_version(profile)}" / "ablation"
+            / (ab.BASE_RECIPE + (f"-{name}" if name else "") + f"{tag}.pt"))
+
+
+def _row(step: str, undone: str, make_sets, name: str | None, profile: Profile | None,
+         real_root: Path | None, progress: bool, seed: int | None) -> dict:
+    """One row: ``make_sets()`` -> {set: bags}, the CNN-LSTM trained (or read back) at
+    :func:`_checkpoint` and scored (:func:`lib.study.calibration_ablation.train_and_score`)."""
     from lib.study import calibration_ablation as ab
     profile = profile or get_profile()
     root = real_root or config.real_data_root()
     if root is None:
         raise ConfigError("the timing study scores on the real data: set RACECAR_REAL_DATA")
-    t0, c0 = time.perf_counter(), time.process_time()
-    sets = async_sets(profile, fps)
-    name = f"async_pd_{fps:g}fps"
     seed = profile.seed if seed is None else int(seed)
-    tag = "" if seed == profile.seed else f"-seed{seed}"
-    ckpt = (config.runs_dir() / profile.name / f"sim-{data_version(profile)}" / "ablation"
-            / f"{ab.BASE_RECIPE}-{name}{tag}.pt")
-    row = ab.train_and_score(sets, ckpt, Path(root), profile, progress, seed)
-    row = {"step": name, "seed": seed,
-           "undone": f"none; the PD on every camera frame at {fps:g} FPS, the recorder keeping "
-                     "the real intervals", **row,
-           "cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0}
-    return row
+    t0, c0 = time.perf_counter(), time.process_time()
+    row = ab.train_and_score(make_sets(profile), _checkpoint(profile, name, seed), Path(root),
+                             profile, progress, seed)
+    return {"step": step, "seed": seed, "undone": undone, **row,
+            "cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0}
+
+
+def run_async(profile: Profile | None = None, fps: float = ZED_FPS, real_root: Path | None = None,
+              progress: bool = True, seed: int | None = None) -> dict:
+    """Record (or reuse) the camera-rate PD set, train the CNN-LSTM and score it: one row in the
+    calibration ablation's format (``step`` = ``async_pd_<fps>fps``, ``seed`` = the training's
+    seed; None: the profile's, the recorded sets are the same for every training seed)."""
+    name = f"async_pd_{fps:g}fps"
+    return _row(name, f"none; the PD on every camera frame at {fps:g} FPS, the recorder keeping "
+                      "the real intervals", lambda p: async_sets(p, fps), name, profile, real_root,
+                progress, seed)
 
 
 def calibrated_row(profile: Profile | None = None, real_root: Path | None = None,
@@ -109,22 +124,9 @@ def calibrated_row(profile: Profile | None = None, real_root: Path | None = None
     """The calibrated sets' row at training ``seed``, to compare with: the profile's seed is
     ``cnn_lstm_sim`` itself (notebook 03's model 2, read back), another seed is trained beside
     the ablation's checkpoints."""
-    from lib.study import calibration_ablation as ab
-    from lib.study import zoo
     from lib.study.recording import ensure_datasets
-    profile = profile or get_profile()
-    root = real_root or config.real_data_root()
-    if root is None:
-        raise ConfigError("the timing study scores on the real data: set RACECAR_REAL_DATA")
-    seed = profile.seed if seed is None else int(seed)
-    t0, c0 = time.perf_counter(), time.process_time()
-    ckpt = (zoo.checkpoint_path(ab.BASE_RECIPE, profile) if seed == profile.seed else
-            config.runs_dir() / profile.name / f"sim-{data_version(profile)}" / "ablation"
-            / f"{ab.BASE_RECIPE}-seed{seed}.pt")
-    row = ab.train_and_score(ensure_datasets(profile), ckpt, Path(root), profile, progress, seed)
-    return {"step": "calibrated", "seed": seed,
-            "undone": "none; the PD on the recorded frames (the calibrated sets)", **row,
-            "cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0}
+    return _row("calibrated", "none; the PD on the recorded frames (the calibrated sets)",
+                ensure_datasets, None, profile, real_root, progress, seed)
 
 
 JITTER_MAX_STEP_S = 0.06
@@ -211,22 +213,15 @@ def mixed_row(pd_from: str, person_from: str, profile: Profile | None = None,
     ``person_from``'s (:func:`lib.study.calibration_ablation.step_sets`, recorded if missing):
     trained and scored as every row."""
     from lib.study import calibration_ablation as ab
-    profile = profile or get_profile()
-    root = real_root or config.real_data_root()
-    if root is None:
-        raise ConfigError("the timing study scores on the real data: set RACECAR_REAL_DATA")
     ab.check_steps([pd_from, person_from])
-    seed = profile.seed if seed is None else int(seed)
-    t0, c0 = time.perf_counter(), time.process_time()
-    sets = dict(ab.step_sets(person_from, profile))
-    sets["pd_train"] = ab.step_sets(pd_from, profile)["pd_train"]
-    tag = "" if seed == profile.seed else f"-seed{seed}"
-    ckpt = (config.runs_dir() / profile.name / f"sim-{data_version(profile)}" / "ablation"
-            / f"{ab.BASE_RECIPE}-pd_{pd_from}-person_{person_from}{tag}.pt")
-    row = ab.train_and_score(sets, ckpt, Path(root), profile, progress, seed)
-    return {"step": f"pd:{pd_from}, person:{person_from}", "seed": seed,
-            "undone": f"the PD set of the {pd_from} row, the person sets of the {person_from} row",
-            **row, "cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0}
+
+    def make_sets(p):
+        sets = dict(ab.step_sets(person_from, p))
+        sets["pd_train"] = ab.step_sets(pd_from, p)["pd_train"]
+        return sets
+    return _row(f"pd:{pd_from}, person:{person_from}",
+                f"the PD set of the {pd_from} row, the person sets of the {person_from} row",
+                make_sets, f"pd_{pd_from}-person_{person_from}", profile, real_root, progress, seed)
 
 
 def with_ratios(rows: list[dict]) -> list[dict]:
