@@ -32,3 +32,15 @@ class CheckpointError(RacecarError):
 
 class OutputError(RacecarError):
     """An output path that cannot be written (a folder, under a file, read-only) or is in use."""
+
+
+def one_line(main, argv=None) -> int:
+    """``main(argv)`` with the project's one-line errors: a :class:`RacecarError` prints
+    ``error: <message>`` on stderr and returns exit code 2 (the study modules' command lines;
+    ``python -m lib`` does the same in :func:`lib.cli.main`)."""
+    import sys
+    try:
+        return main(argv)
+    except RacecarError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2

@@ -26,15 +26,14 @@ import bisect
 from pathlib import Path
 
 from lib import config
-from lib.data import DriveLogWriter
 from lib.errors import ConfigError
 from lib.sim import car as carmod
-from lib.sim.observers import Observer
 from lib.sim.spec import MAX_RUN_S, RunSpec, timing_samples
 from lib.sim.track import load_track
 from lib.sim.world import EPOCH_NS, SUB_NS, World
 from lib.study.experts import expert_spec
 from lib.study.grids import build_controller
+from lib.study.recorder import BagRecorder
 from lib.study.recording import SKEW_NS, RecordSpec
 
 ZED_FPS = 30.0
@@ -84,28 +83,21 @@ class CameraRateWorld(World):
         return n
 
 
-class ScheduledRecorder(Observer):
+class ScheduledRecorder(BagRecorder):
     """Writes a bag of the frames a recorder running on its own schedule would keep (see the
-    module docstring): ``frames`` paired images at most, both lenses, JPEG when ``compressed``."""
+    module docstring): ``frames`` paired images at most, both lenses, JPEG when ``compressed``.
+    Starting, closing and aborting the bag are :class:`lib.study.recorder.BagRecorder`'s."""
 
     lenses = ("left",)          # the right lens is rendered only for the frames written
 
     def __init__(self, path, intervals_s, rng, frames: int, compressed: bool = True):
-        self.path, self.rng, self.quota = Path(path), rng, int(frames)
+        super().__init__(path, compressed=compressed)
+        self.rng, self.quota = rng, int(frames)
         self.intervals_ns = [int(round(float(d) * 1e9)) for d in intervals_s]
-        self.compressed = compressed
-        self.writer = self.world = None
-        self.written, self.pubs, self.pending = 0, [], None
+        self.written, self.pubs, self.pending, self.next_ns = 0, [], None, None
 
     def _draw_ns(self) -> int:
         return self.intervals_ns[int(self.rng.integers(len(self.intervals_ns)))]
-
-    def start(self, world) -> None:
-        if self.writer is not None:
-            raise RuntimeError(f"{self.path}: a ScheduledRecorder records one run")
-        self.world, self.speed = world, world.spec.speed
-        self.writer = DriveLogWriter(self.path, compressed=self.compressed)
-        self.next_ns = None
 
     def on_frame(self, k: int, stamp_ns: int, images: dict, state) -> None:
         if self.full:
@@ -121,12 +113,9 @@ class ScheduledRecorder(Observer):
             self.next_ns += self._draw_ns()
 
     def on_command(self, stamp_ns: int, cmd: float, latency_s: float, state, car) -> None:
+        super().on_command(stamp_ns, cmd, latency_s, state, car)   # the command and odometry
+        self.pubs.append(stamp_ns + int(round(latency_s * 1e9)))
         w = self.writer
-        pub = stamp_ns + int(round(latency_s * 1e9))
-        self.pubs.append(pub)
-        w.write_steering(pub, cmd, self.speed)
-        u, v, r = car.velocity_body()
-        w.write_odom(stamp_ns, state.x, state.y, state.yaw, u, v, r)
         if self.pending is not None:
             # every command published at or before the image is known now: the next frame is
             # captured after it, and publications keep their order
@@ -142,19 +131,6 @@ class ScheduledRecorder(Observer):
     def full(self) -> bool:
         """All ``frames`` images written."""
         return self.written >= self.quota
-
-    def close(self) -> Path | None:
-        if self.writer is None:
-            return None
-        try:
-            return self.writer.close()
-        except BaseException:
-            self.writer.abort()
-            raise
-
-    def abort(self) -> None:
-        if self.writer is not None:
-            self.writer.abort()
 
 
 def record_async_set(spec: RecordSpec, folder: Path, fps: float = ZED_FPS, track: str = "paper",

@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 from lib import config
-from lib.errors import ConfigError, DataError, RacecarError
+from lib.errors import ConfigError, DataError, one_line
 from lib.io import atomic_write
 from lib.learning.train import fit
 from lib.study import zoo
@@ -217,11 +217,7 @@ def main(argv=None) -> int:
 
 def _cli(argv=None) -> int:
     """:func:`main` with the project's one-line errors (exit code 2)."""
-    try:
-        return main(argv)
-    except RacecarError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    return one_line(main, argv)
 
 
 if __name__ == "__main__":

@@ -39,7 +39,7 @@ from pathlib import Path
 
 from lib import cache, config
 from lib.config import Profile, get_profile
-from lib.errors import ConfigError, RacecarError
+from lib.errors import ConfigError, one_line
 from lib.io import atomic_write
 from lib.progress import tqdm
 from lib.study.camera_rate import ZED_FPS, camera_substeps, record_async_set
@@ -320,11 +320,7 @@ def main(argv=None) -> int:
 
 def _cli(argv=None) -> int:
     """:func:`main` with the project's one-line errors (exit code 2)."""
-    try:
-        return main(argv)
-    except RacecarError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    return one_line(main, argv)
 
 
 if __name__ == "__main__":
