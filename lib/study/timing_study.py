@@ -32,18 +32,27 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import shutil
 import sys
 import time
 from dataclasses import asdict
 from pathlib import Path
 
+import numpy as np
+
 from lib import cache, config
 from lib.config import Profile, get_profile
+from lib.control.lane import detect_line, real_to_frame
+from lib.data.dataset import to_real_format
+from lib.data.real import read_real_folder
+from lib.data.sources import load_logs
 from lib.errors import ConfigError, one_line
 from lib.io import atomic_write
 from lib.progress import tqdm
+from lib.study import calibration_ablation as ab
+from lib.study import zoo
 from lib.study.camera_rate import ZED_FPS, camera_substeps, record_async_set
-from lib.study.recording import RECORDING_CODE, data_version, record_specs
+from lib.study.recording import RECORDING_CODE, data_version, ensure_datasets, record_specs
 
 EXPORT_PATH = Path(__file__).resolve().parents[2] / "docs" / "studies" / "timing_study.json"
 """Where ``--export`` writes the study's rows."""
@@ -56,9 +65,7 @@ def async_sets(profile: Profile | None = None, fps: float = ZED_FPS,
     """The enriched training sets with ``pd_train`` recorded at the camera rate (the person-like
     sets are the calibrated ones, :func:`lib.study.recording.ensure_datasets`), under
     ``data/<profile>/ablation/async_pd_<fps>fps/`` (own manifest; recorded if missing or stale)."""
-    import shutil
 
-    from lib.study.recording import ensure_datasets
     profile = profile or get_profile()
     spec = next(s for s in record_specs(profile) if s.name == "pd_train")
     root = Path(root) if root is not None else (config.data_dir() / profile.name / "ablation"
@@ -82,8 +89,6 @@ def async_sets(profile: Profile | None = None, fps: float = ZED_FPS,
 def _checkpoint(profile: Profile, name: str | None, seed: int) -> Path:
     """Where a row's CNN-LSTM is kept, beside the ablation's (``name`` None: the calibrated sets,
     at the profile's seed ``cnn_lstm_sim`` itself)."""
-    from lib.study import calibration_ablation as ab
-    from lib.study import zoo
     if name is None and seed == profile.seed:
         return zoo.checkpoint_path(ab.BASE_RECIPE, profile)
     tag = "" if seed == profile.seed else f"-seed{seed}"
@@ -95,7 +100,6 @@ def _row(step: str, undone: str, make_sets, name: str | None, profile: Profile |
          real_root: Path | None, progress: bool, seed: int | None) -> dict:
     """One row: ``make_sets()`` -> {set: bags}, the CNN-LSTM trained (or read back) at
     :func:`_checkpoint` and scored (:func:`lib.study.calibration_ablation.train_and_score`)."""
-    from lib.study import calibration_ablation as ab
     profile = profile or get_profile()
     root = real_root or config.real_data_root()
     if root is None:
@@ -124,7 +128,6 @@ def calibrated_row(profile: Profile | None = None, real_root: Path | None = None
     """The calibrated sets' row at training ``seed``, to compare with: the profile's seed is
     ``cnn_lstm_sim`` itself (notebook 03's model 2, read back), another seed is trained beside
     the ablation's checkpoints."""
-    from lib.study.recording import ensure_datasets
     return _row("calibrated", "none; the PD on the recorded frames (the calibrated sets)",
                 ensure_datasets, None, profile, real_root, progress, seed)
 
@@ -145,10 +148,7 @@ def detector_jitter(images, stamps_s, real: bool) -> dict:
     e_(k-1)|) and ``robust_sd_d2_px`` (1.4826 x the median absolute deviation of the second
     difference e_k - (e_(k-1) + e_(k+1)) / 2: frame-to-frame jitter, little of the car's smooth
     motion, none of the detector's rare jumps)."""
-    import numpy as np
 
-    from lib.control.lane import detect_line, real_to_frame
-    from lib.data.dataset import to_real_format
     dets = [detect_line(real_to_frame(im if real else to_real_format(im))) for im in images]
     e = np.array([d.error_px for d in dets], float)
     found = np.array([d.found for d in dets], bool)
@@ -168,11 +168,7 @@ def jitter_rows(profile: Profile | None = None, real_root: Path | None = None,
     """:func:`detector_jitter` (left lens) of the two real training runs (the PD's and the
     person's), the calibrated simulated ``pd_train`` and ``human_ccw``, and the camera-rate
     ``pd_train`` at ``fps``: one row each, pooled frame-weighted over a set's runs."""
-    import numpy as np
 
-    from lib.data.real import read_real_folder
-    from lib.data.sources import load_logs
-    from lib.study.recording import ensure_datasets
     profile = profile or get_profile()
     root = real_root or config.real_data_root()
     if root is None:
@@ -199,7 +195,6 @@ def jitter_rows(profile: Profile | None = None, real_root: Path | None = None,
 
 def check_mix(text: str) -> tuple[str, str]:
     """``"<pd step>:<person step>"`` -> (pd step, person step), each an ablation step."""
-    from lib.study import calibration_ablation as ab
     parts = text.split(":")
     if len(parts) != 2:
         raise ConfigError(f"--mix {text!r}: expected PD_STEP:PERSON_STEP, e.g. timing:calibrated")
@@ -212,7 +207,6 @@ def mixed_row(pd_from: str, person_from: str, profile: Profile | None = None,
     """``pd_train`` from ablation step ``pd_from``'s sets, the person-like sets from
     ``person_from``'s (:func:`lib.study.calibration_ablation.step_sets`, recorded if missing):
     trained and scored as every row."""
-    from lib.study import calibration_ablation as ab
     ab.check_steps([pd_from, person_from])
 
     def make_sets(p):
@@ -249,7 +243,6 @@ def study_figure(rows: list[dict], constant_mse: float | None = None):
     """Bars of each row's real test-folder and October MSE (rad²), labelled with its step and
     training seed, the constant predictor's test MSE as a line; returns the figure."""
     import matplotlib.pyplot as plt
-    import numpy as np
     labels = [f"{_short_label(r['step'])}\nseed {r['seed']}" for r in rows]
     x = np.arange(len(rows))
     fig, ax = plt.subplots(figsize=(max(8.0, 1.1 * len(rows)), 3.8))
