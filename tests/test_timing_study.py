@@ -83,7 +83,8 @@ def test_record_async_set_is_deterministic_and_exact(tmp_path):
 @pytest.mark.parametrize("args, message", [(["--fps", "0"], "camera rate"),
                                            (["--fps", "--mix", "timing"], "PD_STEP:PERSON_STEP"),
                                            (["--fps", "--mix", "timing:lens"], "unknown calibration step"),
-                                           (["--fps"], "nothing to run")])
+                                           (["--fps"], "nothing to run"),
+                                           (["--fps", "--person-period-ms", "42"], "frame period")])
 def test_cli_bad_arguments_are_one_line(capsys, args, message):
     assert study._cli(args) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -153,3 +154,17 @@ def test_mixed_row_takes_the_pd_set_of_one_step_and_the_person_sets_of_the_other
     assert row["step"] == "pd:timing, person:calibrated" and row["seed"] == seen["seed"] == 1
     with pytest.raises(ConfigError, match="unknown calibration step"):
         study.mixed_row("lens", "calibrated", profile, real_root=tmp_path)
+
+
+def test_fixed_period_person_set_has_exact_frames_and_intervals(tmp_path):
+    spec = RecordSpec("human_ccw", "manual", 25, "ccw", 0.25, 7)
+    bags = camera_rate.record_fixed_period_set(spec, tmp_path / "h", 45.0, track="oval")
+    (log,) = load_logs(bags)
+    assert np.sum(log.camera == "left") == np.sum(log.camera == "right") == 25
+    left = log.stamps_ns[log.camera == "left"]
+    assert set(np.diff(left).tolist()) == {45_000_000}
+    assert camera_rate.period_substeps(45.0) == 9
+    with pytest.raises(ConfigError, match="frame period"):
+        camera_rate.period_substeps(42.0)
+    with pytest.raises(ConfigError, match="person-like sets"):
+        camera_rate.record_fixed_period_set(RecordSpec("p", "pd", 5, "ccw", 0.0, 1), tmp_path / "p", 45.0)

@@ -30,7 +30,7 @@ from lib.errors import ConfigError
 from lib.sim import car as carmod
 from lib.sim.spec import MAX_RUN_S, RunSpec, timing_samples
 from lib.sim.track import load_track
-from lib.sim.world import EPOCH_NS, SUB_NS, World
+from lib.sim.world import EPOCH_NS, LENSES, SUB_NS, World
 from lib.study.experts import expert_spec
 from lib.study.grids import build_controller
 from lib.study.recorder import BagRecorder
@@ -56,6 +56,16 @@ def camera_substeps(fps: float = ZED_FPS) -> tuple[int, ...]:
             break
     edges = [round(k * per) for k in range(n + 1)]
     return tuple(b - a for a, b in zip(edges, edges[1:]))
+
+
+def period_substeps(period_ms: float) -> int:
+    """A frame period in whole physics substeps (ConfigError unless a multiple of 5 ms in
+    5-1000 ms)."""
+    n = float(period_ms) * carmod.PHYSICS_HZ / 1000.0
+    if not (1 <= round(n) <= carmod.PHYSICS_HZ and abs(n - round(n)) < 1e-9):
+        raise ConfigError(f"frame period {period_ms!r} ms: expected a multiple of "
+                          f"{1000 / carmod.PHYSICS_HZ:g} ms up to 1000 ms")
+    return int(round(n))
 
 
 class CameraRateWorld(World):
@@ -133,6 +143,32 @@ class ScheduledRecorder(BagRecorder):
         return self.written >= self.quota
 
 
+def _record_runs(spec: RecordSpec, folder: Path, kind: str, record_run, track: str,
+                 speed: float) -> list[Path]:
+    """Runs of ``spec`` as :func:`lib.study.recording.record_set` drives them (seed + 1 and
+    start + 0.37 per further run, constant lighting, the ``kind`` expert's timing) until
+    ``spec.frames`` images: ``record_run(controller, run_spec, bag_path, frames_left)`` records
+    one and returns the images it wrote."""
+    trk = load_track(track)
+    folder.mkdir(parents=True, exist_ok=True)
+    bags, total, run = [], 0, 0
+    while total < spec.frames:
+        if run >= 20:
+            raise RuntimeError(f"{spec.name}: only {total} of {spec.frames} frames after 20 runs")
+        seed = spec.seed + run
+        controller = build_controller(spec.controller, trk, seed, speed)
+        controller.reset()
+        path = folder / f"{spec.name}_{run:02d}"
+        rs = RunSpec(trk, speed=speed, laps=10_000, start=(spec.start + 0.37 * run) % 1.0,
+                     direction=spec.direction, lighting="constant", seed=seed,
+                     max_time_s=min(MAX_RUN_S, (spec.frames - total + 2) * 0.2 + 5.0),
+                     **expert_spec(kind))
+        total += record_run(controller, rs, path, spec.frames - total)
+        bags.append(path)
+        run += 1
+    return bags
+
+
 def record_async_set(spec: RecordSpec, folder: Path, fps: float = ZED_FPS, track: str = "paper",
                      speed: float = config.SPEED_LOW) -> list[Path]:
     """Record the PD set ``spec`` with the PD on every camera frame at ``fps``: one bag per run
@@ -141,34 +177,45 @@ def record_async_set(spec: RecordSpec, folder: Path, fps: float = ZED_FPS, track
     if spec.controller != "pd":
         raise ConfigError(f"{spec.name}: the camera-rate recording is for PD sets, not "
                           f"{spec.controller!r}")
-    trk = load_track(track)
     steps = camera_substeps(fps)
     intervals = timing_samples("pd")["intervals"]
-    folder.mkdir(parents=True, exist_ok=True)
-    bags, total, run = [], 0, 0
-    while total < spec.frames:
-        if run >= 20:
-            raise RuntimeError(f"{spec.name}: only {total} of {spec.frames} frames after 20 runs")
-        seed = spec.seed + run
-        controller = build_controller("pd", trk, seed, speed)
-        controller.reset()
-        path = folder / f"{spec.name}_{run:02d}"
-        rs = RunSpec(trk, speed=speed, laps=10_000, start=(spec.start + 0.37 * run) % 1.0,
-                     direction=spec.direction, lighting="constant", seed=seed,
-                     max_time_s=min(MAX_RUN_S, (spec.frames - total + 2) * 0.2 + 5.0),
-                     **expert_spec("pd"))
-        rec = ScheduledRecorder(path, intervals, config.make_rng(seed, "record-times"),
-                                spec.frames - total)
+
+    def record_run(controller, rs, path, frames):
+        rec = ScheduledRecorder(path, intervals, config.make_rng(rs.seed, "record-times"), frames)
         with CameraRateWorld(rs, ("left",), [rec], substeps=steps) as world:
             obs = world.reset()
             while not world.done:
                 if rec.full:
                     world.stop()
                 obs = world.step(controller(obs))
-        total += rec.written
-        bags.append(path)
-        run += 1
-    return bags
+        return rec.written
+    return _record_runs(spec, folder, "pd", record_run, track, speed)
 
 
-__all__ = ["CameraRateWorld", "ScheduledRecorder", "ZED_FPS", "camera_substeps", "record_async_set"]
+def record_fixed_period_set(spec: RecordSpec, folder: Path, period_ms: float,
+                            track: str = "paper", speed: float = config.SPEED_LOW) -> list[Path]:
+    """Record the person-like set ``spec`` with every frame ``period_ms`` after the last (whole
+    5 ms substeps; the person timing's latency 0, so every image pairs with its own command),
+    both lenses, JPEG, every frame written: the calibrated person sets' recording with exact
+    intervals of another length than the ablation's 40 ms."""
+    if spec.controller != "manual":
+        raise ConfigError(f"{spec.name}: the fixed-period recording is for person-like sets, not "
+                          f"{spec.controller!r}")
+    n = period_substeps(period_ms)
+
+    def record_run(controller, rs, path, frames):
+        written = 0
+        with CameraRateWorld(rs, LENSES, [BagRecorder(path, compressed=True)],
+                             substeps=(n,)) as world:
+            obs = world.reset()
+            while not world.done:
+                written += 1                    # latency 0: this image pairs with its command
+                if written >= frames:
+                    world.stop()
+                obs = world.step(controller(obs))
+        return written
+    return _record_runs(spec, folder, "person", record_run, track, speed)
+
+
+__all__ = ["CameraRateWorld", "ScheduledRecorder", "ZED_FPS", "camera_substeps", "record_async_set",
+           "period_substeps", "record_fixed_period_set"]

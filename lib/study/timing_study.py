@@ -51,7 +51,8 @@ from lib.io import atomic_write
 from lib.progress import tqdm
 from lib.study import calibration_ablation as ab
 from lib.study import zoo
-from lib.study.camera_rate import ZED_FPS, camera_substeps, record_async_set
+from lib.study.camera_rate import (ZED_FPS, camera_substeps, period_substeps, record_async_set,
+                                   record_fixed_period_set)
 from lib.study.recording import RECORDING_CODE, data_version, ensure_datasets, record_specs
 
 EXPORT_PATH = Path(__file__).resolve().parents[2] / "docs" / "studies" / "timing_study.json"
@@ -60,30 +61,46 @@ CODE = (*RECORDING_CODE, "study/camera_rate.py")
 """Parts of lib whose change makes the study's recorded set stale."""
 
 
-def async_sets(profile: Profile | None = None, fps: float = ZED_FPS,
-               root: Path | None = None) -> dict[str, list[Path]]:
-    """The enriched training sets with ``pd_train`` recorded at the camera rate (the person-like
-    sets are the calibrated ones, :func:`lib.study.recording.ensure_datasets`), under
-    ``data/<profile>/ablation/async_pd_<fps>fps/`` (own manifest; recorded if missing or stale)."""
-
-    profile = profile or get_profile()
-    spec = next(s for s in record_specs(profile) if s.name == "pd_train")
-    root = Path(root) if root is not None else (config.data_dir() / profile.name / "ablation"
-                                                / f"async_pd_{fps:g}fps")
-    want = {"code": cache.code_version(CODE), "spec": asdict(spec), "fps": fps,
-            "substeps": list(camera_substeps(fps))}
+def _recorded_sets(profile: Profile, dirname: str, names: tuple[str, ...], record,
+                   tag: dict) -> dict[str, list[Path]]:
+    """The calibrated sets (:func:`lib.study.recording.ensure_datasets`) with the sets ``names``
+    recorded by ``record(spec, folder)`` instead, under ``data/<profile>/ablation/<dirname>/``
+    (own manifest, tagged with ``tag``, the specs and the code; recorded if missing or stale)."""
+    specs = [s for s in record_specs(profile) if s.name in names]
+    root = config.data_dir() / profile.name / "ablation" / dirname
+    want = {"code": cache.code_version(CODE), "specs": [asdict(s) for s in specs], **tag}
     manifest = cache.JsonCache(root / "manifest.json", tag=want)
     have = manifest.entries()
     sets = dict(ensure_datasets(profile))
-    if have and all((root / p).exists() for p in have.get("pd_train", [])):
-        sets["pd_train"] = [root / p for p in have["pd_train"]]
+    if have and all(n in have for n in names) and all(
+            (root / p).exists() for n in names for p in have[n]):
+        sets.update({n: [root / p for p in have[n]] for n in names})
         return sets
     if root.exists():
         shutil.rmtree(root)
-    bags = record_async_set(spec, root / "pd_train", fps)
-    manifest.replace({"pd_train": [str(p.relative_to(root)) for p in bags]})
-    sets["pd_train"] = bags
+    mine = {s.name: record(s, root / s.name) for s in specs}
+    manifest.replace({n: [str(p.relative_to(root)) for p in bags] for n, bags in mine.items()})
+    sets.update(mine)
     return sets
+
+
+def async_sets(profile: Profile | None = None, fps: float = ZED_FPS) -> dict[str, list[Path]]:
+    """The enriched training sets with ``pd_train`` recorded at the camera rate (the person-like
+    sets are the calibrated ones), under ``data/<profile>/ablation/async_pd_<fps>fps/``."""
+    return _recorded_sets(profile or get_profile(), f"async_pd_{fps:g}fps", ("pd_train",),
+                          lambda spec, folder: record_async_set(spec, folder, fps),
+                          {"fps": fps, "substeps": list(camera_substeps(fps))})
+
+
+def person_period_sets(profile: Profile | None = None,
+                       period_ms: float = 45.0) -> dict[str, list[Path]]:
+    """The enriched training sets with the person-like sets recorded with exact ``period_ms``
+    frames (:func:`lib.study.camera_rate.record_fixed_period_set`; the PD set is the calibrated
+    one), under ``data/<profile>/ablation/person_<period>ms/``."""
+    return _recorded_sets(profile or get_profile(), f"person_{period_ms:g}ms",
+                          ("human_ccw", "human_cw"),
+                          lambda spec, folder: record_fixed_period_set(spec, folder, period_ms),
+                          {"period_ms": period_ms})
 
 
 def _checkpoint(profile: Profile, name: str | None, seed: int) -> Path:
@@ -121,6 +138,17 @@ def run_async(profile: Profile | None = None, fps: float = ZED_FPS, real_root: P
     return _row(name, f"none; the PD on every camera frame at {fps:g} FPS, the recorder keeping "
                       "the real intervals", lambda p: async_sets(p, fps), name, profile, real_root,
                 progress, seed)
+
+
+def run_person_period(profile: Profile | None = None, period_ms: float = 45.0,
+                      real_root: Path | None = None, progress: bool = True,
+                      seed: int | None = None) -> dict:
+    """The person-like sets recorded with exact ``period_ms`` frames, the PD set calibrated:
+    trained and scored as every row (``step`` = ``person_<period>ms``)."""
+    name = f"person_{period_ms:g}ms"
+    return _row(name, f"the person sets with exact {period_ms:g} ms frames, the PD set calibrated",
+                lambda p: person_period_sets(p, period_ms), name, profile, real_root, progress,
+                seed)
 
 
 def calibrated_row(profile: Profile | None = None, real_root: Path | None = None,
@@ -235,6 +263,8 @@ def _short_label(step: str) -> str:
         return "calibrated\n"
     if step.startswith("async_pd_"):
         return "PD every frame\n" + step[len("async_pd_"):].replace("fps", " FPS")
+    if step.startswith("person_"):
+        return "person sets:\nexact " + step[len("person_"):].replace("ms", " ms")
     pd, person = (part.split(":", 1)[1] for part in step.split(", "))
     return f"PD set: {pd}\nperson: {person}"
 
@@ -279,6 +309,8 @@ def main(argv=None) -> int:
                         "none: no such row)")
     p.add_argument("--mix", nargs="*", default=[], metavar="PD_STEP:PERSON_STEP",
                    help="rows with the PD set of one ablation step and the person sets of another")
+    p.add_argument("--person-period-ms", type=float, nargs="*", default=[], metavar="MS",
+                   help="rows with the person sets recorded with exact MS-ms frames")
     p.add_argument("--seeds", type=int, nargs="+", default=None,
                    help="training seeds (default: the profile's)")
     p.add_argument("--calibrated", action="store_true",
@@ -290,16 +322,20 @@ def main(argv=None) -> int:
     profile = get_profile(args.profile)
     for fps in args.fps:
         camera_substeps(fps)                  # bad arguments fail before any work
+    for ms in args.person_period_ms:
+        period_substeps(ms)
     mixes = [check_mix(m) for m in args.mix]
     rows, seeds = [], args.seeds or [profile.seed]
     runs = ([("calibrated", None, seed) for seed in seeds] if args.calibrated else []) + [
         ("fps", fps, seed) for fps in args.fps for seed in seeds] + [
-        ("mix", mix, seed) for mix in mixes for seed in seeds]
+        ("mix", mix, seed) for mix in mixes for seed in seeds] + [
+        ("period", ms, seed) for ms in args.person_period_ms for seed in seeds]
     if not runs:
-        raise ConfigError("nothing to run: give --fps, --mix or --calibrated")
+        raise ConfigError("nothing to run: give --fps, --mix, --person-period-ms or --calibrated")
     for kind, what, seed in tqdm(runs, desc="timing study"):
         rows.append(calibrated_row(profile, seed=seed) if kind == "calibrated" else
                     run_async(profile, what, seed=seed) if kind == "fps" else
+                    run_person_period(profile, what, seed=seed) if kind == "period" else
                     mixed_row(*what, profile, seed=seed))
         print(json.dumps(rows[-1], default=str), flush=True)
     rows = with_ratios(rows)
@@ -320,4 +356,5 @@ if __name__ == "__main__":
     sys.exit(_cli())
 
 __all__ = ["EXPORT_PATH", "async_sets", "calibrated_row", "check_mix", "detector_jitter", "export",
-           "jitter_rows", "mixed_row", "run_async", "study_figure", "with_ratios"]
+           "jitter_rows", "mixed_row", "person_period_sets", "run_async", "run_person_period",
+           "study_figure", "with_ratios"]
