@@ -168,3 +168,13 @@ def test_fixed_period_person_set_has_exact_frames_and_intervals(tmp_path):
         camera_rate.period_substeps(42.0)
     with pytest.raises(ConfigError, match="person-like sets"):
         camera_rate.record_fixed_period_set(RecordSpec("p", "pd", 5, "ccw", 0.0, 1), tmp_path / "p", 45.0)
+
+
+def test_merged_rows_keep_other_steps_and_replace_the_same(tmp_path):
+    path = tmp_path / "study.json"
+    assert study.merged_rows(path, [{"step": "a", "seed": 0}]) == [{"step": "a", "seed": 0}]
+    old = [{"step": "calibrated", "seed": 0, "test_mse_rad2": 1.0},
+           {"step": "x", "seed": 0, "test_mse_rad2": 2.0}]
+    study.export(old, config.get_profile("smoke"), path)
+    new = [{"step": "x", "seed": 0, "test_mse_rad2": 3.0}, {"step": "x", "seed": 1, "test_mse_rad2": 4.0}]
+    assert study.merged_rows(path, new) == [old[0], *new]

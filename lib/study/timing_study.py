@@ -289,6 +289,16 @@ def study_figure(rows: list[dict], constant_mse: float | None = None):
     return fig
 
 
+def merged_rows(path: Path, rows: list[dict]) -> list[dict]:
+    """The rows of the study file at ``path`` (none if it is missing) whose (step, seed) is not
+    among ``rows``, then ``rows``."""
+    if not Path(path).exists():
+        return list(rows)
+    new = {(r["step"], r["seed"]) for r in rows}
+    old = ab.recorded_rows(Path(path), "python -m lib.study.timing_study --export")["rows"]
+    return [r for r in old if (r["step"], r.get("seed")) not in new] + list(rows)
+
+
 def export(rows: list[dict], profile: Profile, path: Path = EXPORT_PATH,
            jitter: list[dict] | None = None) -> Path:
     """Write ``rows`` (and the detector-jitter rows, :func:`jitter_rows`) with how they were
@@ -318,6 +328,8 @@ def main(argv=None) -> int:
     p.add_argument("--profile", default=None, help="profile (default: RACECAR_PROFILE)")
     p.add_argument("--export", nargs="?", const=str(EXPORT_PATH), default=None, metavar="FILE",
                    help="write the rows to FILE (default docs/studies/timing_study.json)")
+    p.add_argument("--append", action="store_true",
+                   help="with --export: keep FILE's rows of other steps or seeds, replace the rest")
     args = p.parse_args(argv)
     profile = get_profile(args.profile)
     for fps in args.fps:
@@ -338,6 +350,8 @@ def main(argv=None) -> int:
                     run_person_period(profile, what, seed=seed) if kind == "period" else
                     mixed_row(*what, profile, seed=seed))
         print(json.dumps(rows[-1], default=str), flush=True)
+    if args.append and args.export is not None:
+        rows = merged_rows(Path(args.export), rows)
     rows = with_ratios(rows)
     if args.export is not None:
         jitter = jitter_rows(profile)
@@ -356,5 +370,5 @@ if __name__ == "__main__":
     sys.exit(_cli())
 
 __all__ = ["EXPORT_PATH", "async_sets", "calibrated_row", "check_mix", "detector_jitter", "export",
-           "jitter_rows", "mixed_row", "person_period_sets", "run_async", "run_person_period",
+           "jitter_rows", "merged_rows", "mixed_row", "person_period_sets", "run_async", "run_person_period",
            "study_figure", "with_ratios"]
