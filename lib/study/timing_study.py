@@ -3,7 +3,7 @@
 The calibration ablation (:mod:`lib.study.calibration_ablation`) finds that recording the
 training sets with exact 40 ms frames and a fixed PD latency, instead of the real runs' frame
 intervals and the real PD's latency distribution, makes the sim-trained CNN-LSTM about twice as
-good on real frames. This module measures two explanations, each as rows in the ablation's
+good on real frames. This module measures three explanations, each as rows in the ablation's
 format, scored on the real test folder (both lenses) and the October folder (left lens), with the
 calibrated row of the same training seed to compare with (:func:`with_ratios`).
 
@@ -21,6 +21,10 @@ Only ``pd_train`` changes; the person-like sets are the calibrated ones.
 **2. Which expert's sets carry it** (``step`` = ``pd:<step>, person:<step>``): ``pd_train`` from
 one ablation step's recorded sets and the person-like sets from another's (e.g. the PD set with
 the timing undone and the person sets calibrated), nothing recorded again.
+
+**3. Regular or short?** (``step`` = ``person_<ms>ms``): the person-like sets recorded with
+exact frames of another period than the ablation's 40 ms, e.g. the real person run's mean
+interval (:func:`lib.study.camera_rate.record_fixed_period_set`), the PD set calibrated.
 
 ``python -m lib.study.timing_study [--fps 30] [--mix timing:calibrated] [--seeds 0 1]
 [--calibrated] [--export]`` runs it (about 15 CPU minutes per row in the default profile) and
@@ -248,7 +252,7 @@ def mixed_row(pd_from: str, person_from: str, profile: Profile | None = None,
 
 def with_ratios(rows: list[dict]) -> list[dict]:
     """``rows`` with each row's MSE over the calibrated row's of the same training seed
-    (``test_vs_calibrated``, ``october_vs_calibrated``; < 1: the camera-rate PD is better)."""
+    (``test_vs_calibrated``, ``october_vs_calibrated``; < 1: the row is better on real frames)."""
     ref = {r["seed"]: r for r in rows if r["step"] == "calibrated"}
     for r in rows:
         if r["seed"] in ref:
