@@ -84,7 +84,11 @@ def test_record_async_set_is_deterministic_and_exact(tmp_path):
                                            (["--fps", "--mix", "timing"], "PD_STEP:PERSON_STEP"),
                                            (["--fps", "--mix", "timing:lens"], "unknown calibration step"),
                                            (["--fps"], "nothing to run"),
-                                           (["--fps", "--person-period-ms", "42"], "frame period")])
+                                           (["--fps", "--person-period-ms", "42"], "frame period"),
+                                           (["--fps", "--person-frames", "800", "--calibrated"],
+                                            "--person-period-ms"),
+                                           (["--fps", "--person-period-ms", "45", "--person-frames", "0"],
+                                            "person-like sets of 0 frames")])
 def test_cli_bad_arguments_are_one_line(capsys, args, message):
     assert study._cli(args) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -168,6 +172,36 @@ def test_fixed_period_person_set_has_exact_frames_and_intervals(tmp_path):
         camera_rate.period_substeps(42.0)
     with pytest.raises(ConfigError, match="person-like sets"):
         camera_rate.record_fixed_period_set(RecordSpec("p", "pd", 5, "ccw", 0.0, 1), tmp_path / "p", 45.0)
+
+
+def test_fixed_period_40ms_records_the_ablations_timing_undone_person_set(tmp_path):
+    """The fixed-period rows compare with the ablation's timing row: at 40 ms the fixed-period
+    recording gives the same labels, stamps and images as the recording with the timing undone."""
+    from lib.study.recording import Undo, record_set
+    spec = RecordSpec("human_cw", "manual", 30, "cw", 0.6, 11)
+    (a,) = load_logs(camera_rate.record_fixed_period_set(spec, tmp_path / "a", 40.0, track="oval"))
+    (b,) = load_logs(record_set(spec, tmp_path / "b", track="oval", undo=Undo(timing=True)))
+    assert len(a) == len(b) == 60 and np.ptp(a.steering) > 0
+    for field in ("stamps_ns", "steering", "camera", "images"):
+        assert np.array_equal(getattr(a, field), getattr(b, field)), field
+
+
+def test_fixed_period_rows_name_their_frame_count(tmp_path, monkeypatch):
+    seen = {}
+
+    def fake_record(spec, folder, period_ms, track="paper", speed=None):
+        seen[spec.name] = (spec.frames, period_ms, folder.parent.name)
+        return [folder / "bag"]
+    monkeypatch.setattr(study, "record_fixed_period_set", fake_record)
+    monkeypatch.setattr(study, "ensure_datasets", lambda p: {"pd_train": ["pd"]})
+    monkeypatch.setattr(config, "data_dir", lambda: tmp_path)
+    sets = study.person_period_sets(config.get_profile("smoke"), 45.0, frames=12)
+    assert seen == {"human_ccw": (12, 45.0, "person_45ms_12f"), "human_cw": (12, 45.0, "person_45ms_12f")}
+    assert sets["pd_train"] == ["pd"] and sets["human_cw"][0].parent.name == "human_cw"
+    assert study._period_name(45.0, None) == "person_45ms"
+    assert study._short_label("person_45ms_800f") == "person sets:\nexact 45 ms, 800 fr."
+    with pytest.raises(ConfigError, match="person-like sets of 0 frames"):
+        study.person_period_sets(config.get_profile("smoke"), 45.0, frames=0)
 
 
 def test_merged_rows_keep_other_steps_and_replace_the_same(tmp_path):

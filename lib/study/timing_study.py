@@ -39,7 +39,7 @@ import platform
 import shutil
 import sys
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -63,6 +63,8 @@ EXPORT_PATH = Path(__file__).resolve().parents[2] / "docs" / "studies" / "timing
 """Where ``--export`` writes the study's rows."""
 CODE = (*RECORDING_CODE, "study/camera_rate.py")
 """Parts of lib whose change makes the study's recorded set stale."""
+MAX_PERSON_FRAMES = 100_000
+"""The most images ``--person-frames`` asks per person-like set."""
 
 
 def _recorded_sets(profile: Profile, dirname: str, names: tuple[str, ...], record,
@@ -96,15 +98,34 @@ def async_sets(profile: Profile | None = None, fps: float = ZED_FPS) -> dict[str
                           {"fps": fps, "substeps": list(camera_substeps(fps))})
 
 
-def person_period_sets(profile: Profile | None = None,
-                       period_ms: float = 45.0) -> dict[str, list[Path]]:
+def _period_name(period_ms: float, frames: int | None) -> str:
+    """A fixed-period row's step and folder name: ``person_<ms>ms`` (``_<frames>f`` with a
+    frame count other than the profile's)."""
+    return f"person_{period_ms:g}ms" + (f"_{frames}f" if frames is not None else "")
+
+
+def check_person_frames(frames: int | None) -> int | None:
+    """``frames`` if it is None or 1..MAX_PERSON_FRAMES, else a ConfigError."""
+    if frames is not None and not 1 <= frames <= MAX_PERSON_FRAMES:
+        raise ConfigError(f"person-like sets of {frames!r} frames: expected 1-{MAX_PERSON_FRAMES}")
+    return frames
+
+
+def person_period_sets(profile: Profile | None = None, period_ms: float = 45.0,
+                       frames: int | None = None) -> dict[str, list[Path]]:
     """The enriched training sets with the person-like sets recorded with exact ``period_ms``
     frames (:func:`lib.study.camera_rate.record_fixed_period_set`; the PD set is the calibrated
-    one), under ``data/<profile>/ablation/person_<period>ms/``."""
-    return _recorded_sets(profile or get_profile(), f"person_{period_ms:g}ms",
-                          ("human_ccw", "human_cw"),
-                          lambda spec, folder: record_fixed_period_set(spec, folder, period_ms),
-                          {"period_ms": period_ms})
+    one), under ``data/<profile>/ablation/<name>/`` (:func:`_period_name`). ``frames``: images
+    per person-like set in place of the profile's (None: the profile's), e.g. to cover the same
+    stretch of track as another period: 900 frames of 40 ms take as long as 800 of 45 ms."""
+    check_person_frames(frames)
+
+    def record(spec, folder):
+        spec = spec if frames is None else replace(spec, frames=frames)
+        return record_fixed_period_set(spec, folder, period_ms)
+    return _recorded_sets(profile or get_profile(), _period_name(period_ms, frames),
+                          ("human_ccw", "human_cw"), record,
+                          {"period_ms": period_ms, **({"frames": frames} if frames else {})})
 
 
 def _checkpoint(profile: Profile, name: str | None, seed: int) -> Path:
@@ -146,13 +167,15 @@ def run_async(profile: Profile | None = None, fps: float = ZED_FPS, real_root: P
 
 def run_person_period(profile: Profile | None = None, period_ms: float = 45.0,
                       real_root: Path | None = None, progress: bool = True,
-                      seed: int | None = None) -> dict:
-    """The person-like sets recorded with exact ``period_ms`` frames, the PD set calibrated:
-    trained and scored as every row (``step`` = ``person_<period>ms``)."""
-    name = f"person_{period_ms:g}ms"
-    return _row(name, f"the person sets with exact {period_ms:g} ms frames, the PD set calibrated",
-                lambda p: person_period_sets(p, period_ms), name, profile, real_root, progress,
-                seed)
+                      seed: int | None = None, frames: int | None = None) -> dict:
+    """The person-like sets recorded with exact ``period_ms`` frames (``frames`` per set, None:
+    the profile's), the PD set calibrated: trained and scored as every row (``step`` =
+    :func:`_period_name`)."""
+    name = _period_name(period_ms, frames)
+    count = "" if frames is None else f", {frames} per set"
+    return _row(name, f"the person sets with exact {period_ms:g} ms frames{count}, the PD set "
+                      "calibrated", lambda p: person_period_sets(p, period_ms, frames), name,
+                profile, real_root, progress, seed)
 
 
 def calibrated_row(profile: Profile | None = None, real_root: Path | None = None,
@@ -268,7 +291,9 @@ def _short_label(step: str) -> str:
     if step.startswith("async_pd_"):
         return "PD every frame\n" + step[len("async_pd_"):].replace("fps", " FPS")
     if step.startswith("person_"):
-        return "person sets:\nexact " + step[len("person_"):].replace("ms", " ms")
+        period, _, frames = step[len("person_"):].partition("_")
+        return "person sets:\nexact " + period.replace("ms", " ms") + (
+            f", {frames[:-1]} fr." if frames else "")
     pd, person = (part.split(":", 1)[1] for part in step.split(", "))
     return f"PD set: {pd}\nperson: {person}"
 
@@ -325,6 +350,9 @@ def main(argv=None) -> int:
                    help="rows with the PD set of one ablation step and the person sets of another")
     p.add_argument("--person-period-ms", type=float, nargs="*", default=[], metavar="MS",
                    help="rows with the person sets recorded with exact MS-ms frames")
+    p.add_argument("--person-frames", type=int, default=None, metavar="N",
+                   help="with --person-period-ms: N images per person-like set (default: the "
+                        "profile's)")
     p.add_argument("--seeds", type=int, nargs="+", default=None,
                    help="training seeds (default: the profile's)")
     p.add_argument("--calibrated", action="store_true",
@@ -340,6 +368,10 @@ def main(argv=None) -> int:
         camera_substeps(fps)                  # bad arguments fail before any work
     for ms in args.person_period_ms:
         period_substeps(ms)
+    if args.person_frames is not None:
+        if not args.person_period_ms:
+            raise ConfigError("--person-frames: give the rows' periods with --person-period-ms")
+        check_person_frames(args.person_frames)
     mixes = [check_mix(m) for m in args.mix]
     rows, seeds = [], args.seeds or [profile.seed]
     runs = ([("calibrated", None, seed) for seed in seeds] if args.calibrated else []) + [
@@ -351,7 +383,8 @@ def main(argv=None) -> int:
     for kind, what, seed in tqdm(runs, desc="timing study"):
         rows.append(calibrated_row(profile, seed=seed) if kind == "calibrated" else
                     run_async(profile, what, seed=seed) if kind == "fps" else
-                    run_person_period(profile, what, seed=seed) if kind == "period" else
+                    run_person_period(profile, what, seed=seed, frames=args.person_frames)
+                    if kind == "period" else
                     mixed_row(*what, profile, seed=seed))
         print(json.dumps(rows[-1], default=str), flush=True)
     if args.append and args.export is not None:
@@ -374,5 +407,5 @@ if __name__ == "__main__":
     sys.exit(_cli())
 
 __all__ = ["EXPORT_PATH", "async_sets", "calibrated_row", "check_mix", "detector_jitter", "export",
-           "jitter_rows", "merged_rows", "mixed_row", "person_period_sets", "run_async", "run_person_period",
+           "check_person_frames", "jitter_rows", "merged_rows", "mixed_row", "person_period_sets", "run_async", "run_person_period",
            "study_figure", "with_ratios"]
