@@ -318,7 +318,8 @@ def test_bad_numbers_are_one_line_usage_errors(capsys, argv, words):
     assert "max_time" not in err
 
 
-@pytest.mark.parametrize("bench,frames", [("sim", 1), ("data", 5000), ("models", 20000), ("grid", 17)])
+@pytest.mark.parametrize("bench,frames", [("sim", 1), ("data", 5000), ("models", 20000), ("engines", 20000),
+                                          ("grid", 17)])
 def test_bench_frames_are_bounded_per_benchmark(capsys, bench, frames):
     assert main(["bench", bench, "--frames", str(frames)]) == 2
     one_line(capsys, f"bench {bench} --frames {frames}: must be in")
