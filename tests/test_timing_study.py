@@ -143,7 +143,7 @@ def test_mixed_row_takes_the_pd_set_of_one_step_and_the_person_sets_of_the_other
             for name in ("timing", "calibrated")}
     seen = {}
 
-    def train_and_score(sets, ckpt, root, profile, progress=True, seed=None):
+    def train_and_score(sets, ckpt, root, profile, progress=True, seed=None, transform=None):
         seen.update(sets=sets, ckpt=ckpt, seed=seed)
         return {"test_mse_rad2": 1.0, "october_mse_rad2": 2.0}
 

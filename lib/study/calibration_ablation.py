@@ -134,13 +134,17 @@ def run_step(name: str, profile: Profile | None = None, real_root: Path | None =
 
 
 def train_and_score(sets: dict[str, list[Path]], ckpt: Path, real_root: Path,
-                    profile: Profile, progress: bool = True, seed: int | None = None) -> dict:
+                    profile: Profile, progress: bool = True, seed: int | None = None,
+                    transform=None) -> dict:
     """Train (or load) the CNN-LSTM of :data:`BASE_RECIPE` on ``sets``' :data:`TRAIN_SETS` at
     ``ckpt`` and score it on the real test folder (both lenses) and the October folder (left
     lens); with the label statistics of the PD and person-like sets (the ablation's columns).
-    ``seed``: the training's seed (None: the profile's)."""
+    ``seed``: the training's seed (None: the profile's). ``transform``: a function of the loaded
+    training logs (list of DriveLog) returning the logs to train on (None: as loaded)."""
     r = zoo.recipe(BASE_RECIPE)
     data = load_logs([p for n in TRAIN_SETS for p in sets[n]], r.camera)
+    if transform is not None:
+        data = transform(data)
     res = fit(r.model, dict(r.cfg), data, profile, ckpt, camera=r.camera, progress=progress,
               seed=seed)
     real = real_results(ckpt, Path(real_root), profile)

@@ -138,10 +138,12 @@ def _checkpoint(profile: Profile, name: str | None, seed: int) -> Path:
             / (ab.BASE_RECIPE + (f"-{name}" if name else "") + f"{tag}.pt"))
 
 
-def _row(step: str, undone: str, make_sets, name: str | None, profile: Profile | None,
-         real_root: Path | None, progress: bool, seed: int | None) -> dict:
-    """One row: ``make_sets()`` -> {set: bags}, the CNN-LSTM trained (or read back) at
-    :func:`_checkpoint` and scored (:func:`lib.study.calibration_ablation.train_and_score`)."""
+def study_row(step: str, undone: str, make_sets, name: str | None, profile: Profile | None,
+              real_root: Path | None, progress: bool, seed: int | None, transform=None) -> dict:
+    """One row: ``make_sets(profile)`` -> {set: bags}, the CNN-LSTM trained (or read back) at
+    :func:`_checkpoint` (``name``: the row's own checkpoint; None: the calibrated row's) and
+    scored (:func:`lib.study.calibration_ablation.train_and_score`; ``transform`` of the loaded
+    training logs as there)."""
     profile = profile or get_profile()
     root = real_root or config.real_data_root()
     if root is None:
@@ -149,7 +151,7 @@ def _row(step: str, undone: str, make_sets, name: str | None, profile: Profile |
     seed = profile.seed if seed is None else int(seed)
     t0, c0 = time.perf_counter(), time.process_time()
     row = ab.train_and_score(make_sets(profile), _checkpoint(profile, name, seed), Path(root),
-                             profile, progress, seed)
+                             profile, progress, seed, transform)
     return {"step": step, "seed": seed, "undone": undone, **row,
             "cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0}
 
@@ -160,7 +162,7 @@ def run_async(profile: Profile | None = None, fps: float = ZED_FPS, real_root: P
     calibration ablation's format (``step`` = ``async_pd_<fps>fps``, ``seed`` = the training's
     seed; None: the profile's, the recorded sets are the same for every training seed)."""
     name = f"async_pd_{fps:g}fps"
-    return _row(name, f"none; the PD on every camera frame at {fps:g} FPS, the recorder keeping "
+    return study_row(name, f"none; the PD on every camera frame at {fps:g} FPS, the recorder keeping "
                       "the real intervals", lambda p: async_sets(p, fps), name, profile, real_root,
                 progress, seed)
 
@@ -173,7 +175,7 @@ def run_person_period(profile: Profile | None = None, period_ms: float = 45.0,
     :func:`_period_name`)."""
     name = _period_name(period_ms, frames)
     count = "" if frames is None else f", {frames} per set"
-    return _row(name, f"the person sets with exact {period_ms:g} ms frames{count}, the PD set "
+    return study_row(name, f"the person sets with exact {period_ms:g} ms frames{count}, the PD set "
                       "calibrated", lambda p: person_period_sets(p, period_ms, frames), name,
                 profile, real_root, progress, seed)
 
@@ -183,7 +185,7 @@ def calibrated_row(profile: Profile | None = None, real_root: Path | None = None
     """The calibrated sets' row at training ``seed``, to compare with: the profile's seed is
     ``cnn_lstm_sim`` itself (notebook 03's model 2, read back), another seed is trained beside
     the ablation's checkpoints."""
-    return _row("calibrated", "none; the PD on the recorded frames (the calibrated sets)",
+    return study_row("calibrated", "none; the PD on the recorded frames (the calibrated sets)",
                 ensure_datasets, None, profile, real_root, progress, seed)
 
 
@@ -268,7 +270,7 @@ def mixed_row(pd_from: str, person_from: str, profile: Profile | None = None,
         sets = dict(ab.step_sets(person_from, p))
         sets["pd_train"] = ab.step_sets(pd_from, p)["pd_train"]
         return sets
-    return _row(f"pd:{pd_from}, person:{person_from}",
+    return study_row(f"pd:{pd_from}, person:{person_from}",
                 f"the PD set of the {pd_from} row, the person sets of the {person_from} row",
                 make_sets, f"pd_{pd_from}-person_{person_from}", profile, real_root, progress, seed)
 
@@ -318,13 +320,14 @@ def study_figure(rows: list[dict], constant_mse: float | None = None):
     return fig
 
 
-def merged_rows(path: Path, rows: list[dict]) -> list[dict]:
-    """The rows of the study file at ``path`` (none if it is missing) whose (step, seed) is not
-    among ``rows``, then ``rows``."""
+def merged_rows(path: Path, rows: list[dict],
+                command: str = "python -m lib.study.timing_study --export") -> list[dict]:
+    """The rows of the study file at ``path`` (written by ``command``; none if it is missing)
+    whose (step, seed) is not among ``rows``, then ``rows``."""
     if not Path(path).exists():
         return list(rows)
     new = {(r["step"], r["seed"]) for r in rows}
-    old = ab.recorded_rows(Path(path), "python -m lib.study.timing_study --export")["rows"]
+    old = ab.recorded_rows(Path(path), command)["rows"]
     return [r for r in old if (r["step"], r.get("seed")) not in new] + list(rows)
 
 
@@ -407,5 +410,5 @@ if __name__ == "__main__":
     sys.exit(_cli())
 
 __all__ = ["EXPORT_PATH", "async_sets", "calibrated_row", "check_mix", "detector_jitter", "export",
-           "check_person_frames", "jitter_rows", "merged_rows", "mixed_row", "person_period_sets", "run_async", "run_person_period",
+           "check_person_frames", "study_row", "jitter_rows", "merged_rows", "mixed_row", "person_period_sets", "run_async", "run_person_period",
            "study_figure", "with_ratios"]
