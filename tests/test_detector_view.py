@@ -102,3 +102,31 @@ def test_cli_needs_the_real_data(capsys, monkeypatch):
     monkeypatch.setattr(config, "real_data_root", lambda: None)
     assert dv._cli(["--widths"]) == 2
     assert "RACECAR_REAL_DATA" in capsys.readouterr().err
+
+
+def test_the_export_reads_back_and_a_missing_one_is_named(tmp_path):
+    from lib.errors import DataError
+    row = {"frames_of": "x", "lens": "left", "bands": [{"band": "40-80"}]}
+    path = dv.export([row], config.get_profile("smoke"), tmp_path / "v.json")
+    assert dv.load_export(path)["rows"] == [row]
+    with pytest.raises(DataError, match="nothing.json"):
+        dv.load_export(tmp_path / "nothing.json")
+    (tmp_path / "bad.json").write_text('{"rows": [{"lens": "left"}]}')
+    with pytest.raises(DataError, match="malformed"):
+        dv.load_export(tmp_path / "bad.json")
+
+
+def test_band_figure_draws_the_chosen_kinds_with_units():
+    import matplotlib
+    matplotlib.use("Agg")
+    bands = [{"band": "40-80", "tape_px_per_frame": 1.0, "in_window": 0.5, "S": 60.0, "V": 120.0},
+             {"band": "80-120", "tape_px_per_frame": 2.0, "in_window": 0.6, "S": 70.0, "V": 110.0}]
+    rows = [{"frames_of": "real run", "kind": "real", "bands": bands},
+            {"frames_of": "sim set", "kind": "set", "bands": bands},
+            {"frames_of": "sim width", "kind": "width", "bands": bands}]
+    fig = dv.band_figure(rows)
+    axes = fig.axes
+    assert len(axes) == 4 and all(ax.get_ylabel() and ax.get_xlabel() for ax in axes)
+    assert [ln.get_label() for ln in axes[0].get_lines()] == ["real run", "sim set"]
+    with pytest.raises(ConfigError, match="no rows"):
+        dv.band_figure(rows, kinds=("other",))

@@ -200,6 +200,7 @@ def test_fixed_period_rows_name_their_frame_count(tmp_path, monkeypatch):
     assert sets["pd_train"] == ["pd"] and sets["human_cw"][0].parent.name == "human_cw"
     assert study._period_name(45.0, None) == "person_45ms"
     assert study._short_label("person_45ms_800f") == "person sets:\nexact 45 ms, 800 fr."
+    assert study._short_label("real_format_raw") == "frames as the real\nfiles: raw"
     with pytest.raises(ConfigError, match="person-like sets of 0 frames"):
         study.person_period_sets(config.get_profile("smoke"), 45.0, frames=0)
 

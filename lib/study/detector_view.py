@@ -44,7 +44,7 @@ from lib.control.lane import detect_line, real_to_frame
 from lib.data.dataset import to_real_format
 from lib.data.real import read_real_folder
 from lib.data.sources import load_logs
-from lib.errors import ConfigError, one_line
+from lib.errors import ConfigError, DataError, one_line
 from lib.io import atomic_write
 from lib.progress import tqdm
 from lib.sim.track import MAX_WIDTH, Track, load_track
@@ -146,7 +146,7 @@ def real_view(root: Path, lens: str = "left") -> list[dict]:
     rows = []
     for name, folder in zip(("real PD run", "real person run"), config.REAL_TRAIN_DIRS):
         log = read_real_folder(Path(root) / folder, lens)
-        rows.append({"frames_of": name, "lens": lens, "tape_width_m": None,
+        rows.append({"frames_of": name, "kind": "real", "lens": lens, "tape_width_m": None,
                      **crop_view(log.images, log.stamps_ns / 1e9)})
     return rows
 
@@ -223,18 +223,19 @@ def width_rows(widths, frames: int = 300, lens: str = "left", profile=None,
         for w in tqdm(list(widths), desc="tape widths", disable=not progress):
             folder = Path(tmp) / f"w{w:g}"
             bags = record_width_set(w, folder, frames, profile)
-            rows.append({"frames_of": f"sim pd_train, tape {w:g} m", "lens": lens,
+            rows.append({"frames_of": f"sim pd_train, tape {w:g} m", "kind": "width", "lens": lens,
                          "tape_width_m": float(w), **sim_view(bags, lens)})
             shutil.rmtree(folder)
     return rows
 
 
-def recorded_rows(profile=None, lens: str = "left") -> list[dict]:
+def sim_set_rows(profile=None, lens: str = "left") -> list[dict]:
     """The calibrated recorded sets' rows (``pd_train``, ``human_ccw``; the track's tape width)."""
     profile = profile or get_profile()
     sets = ensure_datasets(profile)
     width = load_track("paper").line_width
-    return [{"frames_of": f"sim {name} (recorded set)", "lens": lens, "tape_width_m": width,
+    return [{"frames_of": f"sim {name} (recorded set)", "kind": "set", "lens": lens,
+             "tape_width_m": width,
              **sim_view(sets[name], lens)} for name in ("pd_train", "human_ccw")]
 
 
@@ -247,11 +248,15 @@ def band_table(rows: list[dict]) -> list[dict]:
             for r in rows for b in r["bands"]]
 
 
-def band_figure(rows: list[dict]):
+def band_figure(rows: list[dict], kinds=("real", "set")):
     """The tape by distance, real against simulated: per crop-row band (far left, near right)
     the tape pixels per frame, the share inside the authors' HSV window, and the tape's S and V;
-    one line per row of ``rows``. Returns the figure."""
+    one line per row of ``rows`` whose ``kind`` is in ``kinds`` ("real": the real training runs,
+    "set": the recorded sets, "width": the tape-width sets). Returns the figure."""
     import matplotlib.pyplot as plt
+    rows = [r for r in rows if r.get("kind") in kinds]
+    if not rows:
+        raise ConfigError(f"band_figure: no rows of kinds {tuple(kinds)}")
     labels = [r["frames_of"] for r in rows]
     bands = [b["band"] for b in rows[0]["bands"]]
     x = np.arange(len(bands))
@@ -262,7 +267,7 @@ def band_figure(rows: list[dict]):
               ("V", "tape value (median)", "V, grey levels (0-255)"))
     for ax, (key, title, unit) in zip(axes, panels):
         for r, label in zip(rows, labels):
-            style = "-o" if r["frames_of"].startswith("real") else "--s"
+            style = "-o" if r["kind"] == "real" else "--s"
             ax.plot(x, [b[key] for b in r["bands"]], style, ms=4, label=label)
         ax.set_xticks(x, bands, fontsize=8)
         ax.set_xlabel("crop rows (far → near)")
@@ -299,6 +304,19 @@ def export(rows: list[dict], profile, path: Path = EXPORT_PATH, command: str = "
     return Path(path)
 
 
+def load_export(path: Path = EXPORT_PATH) -> dict:
+    """The exported study at ``path``; DataError naming the file when it is missing or malformed."""
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+        rows = doc["rows"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise DataError(f"{path}: no detector-view rows ({exc}); run python -m lib.study.detector_view --export") from None
+    if not rows or any("frames_of" not in r or "bands" not in r for r in rows):
+        raise DataError(f"{path}: malformed detector-view rows")
+    return doc
+
+
 def main(argv=None) -> int:
     """The study's command line: one JSON line per row."""
     p = argparse.ArgumentParser(prog="python -m lib.study.detector_view", description=__doc__.split("\n")[0])
@@ -318,7 +336,7 @@ def main(argv=None) -> int:
     if root is None:
         raise ConfigError("the detector view compares with the real frames: set RACECAR_REAL_DATA")
     profile = get_profile(args.profile)
-    rows = real_view(root, args.lens) + recorded_rows(profile, args.lens) + width_rows(
+    rows = real_view(root, args.lens) + sim_set_rows(profile, args.lens) + width_rows(
         args.widths, args.frames, args.lens, profile)
     for row in rows:
         print(json.dumps(row), flush=True)
@@ -338,5 +356,5 @@ if __name__ == "__main__":
 
 
 __all__ = ["ROWS", "contour_features", "view_stats", "pooled", "real_view", "sim_view", "check_width",
-           "width_track", "record_width_set", "width_rows", "recorded_rows", "table", "export", "main",
+           "width_track", "record_width_set", "width_rows", "sim_set_rows", "table", "export", "main", "load_export",
            "BANDS", "band_stats", "crop_view", "band_table", "band_figure"]

@@ -292,10 +292,14 @@ def _short_label(step: str) -> str:
         return "calibrated\n"
     if step.startswith("async_pd_"):
         return "PD every frame\n" + step[len("async_pd_"):].replace("fps", " FPS")
+    if step.startswith("real_format_"):
+        return "frames as the real\nfiles: " + step[len("real_format_"):]
     if step.startswith("person_"):
         period, _, frames = step[len("person_"):].partition("_")
         return "person sets:\nexact " + period.replace("ms", " ms") + (
             f", {frames[:-1]} fr." if frames else "")
+    if ", " not in step:
+        return step + "\n"
     pd, person = (part.split(":", 1)[1] for part in step.split(", "))
     return f"PD set: {pd}\nperson: {person}"
 
