@@ -213,3 +213,6 @@ def test_merged_rows_keep_other_steps_and_replace_the_same(tmp_path):
     study.export(old, config.get_profile("smoke"), path)
     new = [{"step": "x", "seed": 0, "test_mse_rad2": 3.0}, {"step": "x", "seed": 1, "test_mse_rad2": 4.0}]
     assert study.merged_rows(path, new) == [old[0], *new]
+    later = [{"step": "x", "seed": 2, "test_mse_rad2": 5.0}, {"step": "calibrated", "seed": 1, "test_mse_rad2": 6.0}]
+    assert [(r["step"], r["seed"]) for r in study.merged_rows(path, later)] == [
+        ("calibrated", 0), ("calibrated", 1), ("x", 0), ("x", 2)]      # by step, then seed

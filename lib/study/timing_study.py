@@ -327,12 +327,17 @@ def study_figure(rows: list[dict], constant_mse: float | None = None):
 def merged_rows(path: Path, rows: list[dict],
                 command: str = "python -m lib.study.timing_study --export") -> list[dict]:
     """The rows of the study file at ``path`` (written by ``command``; none if it is missing)
-    whose (step, seed) is not among ``rows``, then ``rows``."""
+    whose (step, seed) is not among ``rows``, then ``rows``; grouped by step (in the order the
+    steps first appear), each step's rows by seed."""
     if not Path(path).exists():
         return list(rows)
     new = {(r["step"], r["seed"]) for r in rows}
     old = ab.recorded_rows(Path(path), command)["rows"]
-    return [r for r in old if (r["step"], r.get("seed")) not in new] + list(rows)
+    merged = [r for r in old if (r["step"], r.get("seed")) not in new] + list(rows)
+    first = {}
+    for r in merged:
+        first.setdefault(r["step"], len(first))
+    return sorted(merged, key=lambda r: (first[r["step"]], r.get("seed", 0)))
 
 
 def export(rows: list[dict], profile: Profile, path: Path = EXPORT_PATH,
