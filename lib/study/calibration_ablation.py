@@ -188,17 +188,19 @@ def export(rows: list[dict], profile: Profile, path: Path = EXPORT_PATH) -> Path
 
 
 def recorded_rows(path: Path = EXPORT_PATH,
-                  command: str = "python -m lib calibration-ablation --export") -> dict:
+                  command: str = "python -m lib calibration-ablation --export",
+                  keys: tuple[str, ...] = ("step", "test_mse_rad2")) -> dict:
     """The exported study ({"profile", "command", "rows", ...}) at ``path``, written by
-    ``command`` (this ablation's, or :mod:`lib.study.timing_study`'s in the same row format);
-    DataError naming the file when it is missing or malformed."""
+    ``command`` (this ablation's, or another study's: the timing and format studies share the
+    row format, the detector view has its own ``keys``), each row holding ``keys``; DataError
+    naming the file when it is missing or malformed."""
     path = Path(path)
     try:
         doc = json.loads(path.read_text())
         rows = doc["rows"]
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise DataError(f"{path}: no study rows ({exc}); run {command}") from None
-    if not rows or any("step" not in r or "test_mse_rad2" not in r for r in rows):
+    if not rows or any(k not in r for r in rows for k in keys):
         raise DataError(f"{path}: malformed study rows")
     return doc
 

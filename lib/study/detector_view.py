@@ -44,10 +44,11 @@ from lib.control.lane import detect_line, real_to_frame
 from lib.data.dataset import to_real_format
 from lib.data.real import read_real_folder
 from lib.data.sources import load_logs
-from lib.errors import ConfigError, DataError, one_line
+from lib.errors import ConfigError, one_line
 from lib.io import atomic_write
 from lib.progress import tqdm
 from lib.sim.track import MAX_WIDTH, Track, load_track
+from lib.study.calibration_ablation import recorded_rows
 from lib.study.calibration_features import tape_component
 from lib.study.realstats import in_tape_window, unwrap_hue
 from lib.study.recording import RECORDING_CODE, data_version, ensure_datasets, record_set, record_specs
@@ -305,16 +306,9 @@ def export(rows: list[dict], profile, path: Path = EXPORT_PATH, command: str = "
 
 
 def load_export(path: Path = EXPORT_PATH) -> dict:
-    """The exported study at ``path``; DataError naming the file when it is missing or malformed."""
-    path = Path(path)
-    try:
-        doc = json.loads(path.read_text())
-        rows = doc["rows"]
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise DataError(f"{path}: no detector-view rows ({exc}); run python -m lib.study.detector_view --export") from None
-    if not rows or any("frames_of" not in r or "bands" not in r for r in rows):
-        raise DataError(f"{path}: malformed detector-view rows")
-    return doc
+    """The exported study at ``path``; DataError naming the file when it is missing or malformed
+    (:func:`lib.study.calibration_ablation.recorded_rows`)."""
+    return recorded_rows(path, "python -m lib.study.detector_view --export", ("frames_of", "bands"))
 
 
 def main(argv=None) -> int:

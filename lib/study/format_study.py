@@ -110,15 +110,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m lib.study.format_study", description=__doc__.split("\n")[0])
     p.add_argument("--sources", nargs="*", default=list(SOURCES), metavar="SOURCE",
                    help=f"rows to run: {', '.join(SOURCES)} (default all)")
-    p.add_argument("--seeds", type=int, nargs="+", default=None,
-                   help="training seeds (default: the profile's)")
-    p.add_argument("--calibrated", action="store_true",
-                   help="also the calibrated sets' row at each seed (read back where trained)")
-    p.add_argument("--profile", default=None, help="profile (default: RACECAR_PROFILE)")
-    p.add_argument("--export", nargs="?", const=str(EXPORT_PATH), default=None, metavar="FILE",
-                   help="write the rows to FILE (default docs/studies/format_study.json)")
-    p.add_argument("--append", action="store_true",
-                   help="with --export: keep FILE's rows of other steps or seeds, replace the rest")
+    ts.add_row_arguments(p, EXPORT_PATH)
     args = p.parse_args(argv)
     sources = check_sources(args.sources)
     profile = get_profile(args.profile)

@@ -352,6 +352,20 @@ def export(rows: list[dict], profile: Profile, path: Path = EXPORT_PATH,
     return Path(path)
 
 
+def add_row_arguments(parser, export_path: Path) -> None:
+    """The options every study in the ablation's row format takes: ``--seeds``, ``--calibrated``,
+    ``--profile``, ``--export [FILE]`` (default ``export_path``) and ``--append``."""
+    parser.add_argument("--seeds", type=int, nargs="+", default=None,
+                        help="training seeds (default: the profile's)")
+    parser.add_argument("--calibrated", action="store_true",
+                        help="also the calibrated sets' row at each seed (to compare with)")
+    parser.add_argument("--profile", default=None, help="profile (default: RACECAR_PROFILE)")
+    parser.add_argument("--export", nargs="?", const=str(export_path), default=None, metavar="FILE",
+                        help=f"write the rows to FILE (default docs/studies/{Path(export_path).name})")
+    parser.add_argument("--append", action="store_true",
+                        help="with --export: keep FILE's rows of other steps or seeds, replace the rest")
+
+
 def main(argv=None) -> int:
     """The study's command line: one JSON line per row."""
     p = argparse.ArgumentParser(prog="python -m lib.study.timing_study", description=__doc__.split("\n")[0])
@@ -365,15 +379,7 @@ def main(argv=None) -> int:
     p.add_argument("--person-frames", type=int, default=None, metavar="N",
                    help="with --person-period-ms: N images per person-like set (default: the "
                         "profile's)")
-    p.add_argument("--seeds", type=int, nargs="+", default=None,
-                   help="training seeds (default: the profile's)")
-    p.add_argument("--calibrated", action="store_true",
-                   help="also the calibrated sets' row at each seed (to compare with)")
-    p.add_argument("--profile", default=None, help="profile (default: RACECAR_PROFILE)")
-    p.add_argument("--export", nargs="?", const=str(EXPORT_PATH), default=None, metavar="FILE",
-                   help="write the rows to FILE (default docs/studies/timing_study.json)")
-    p.add_argument("--append", action="store_true",
-                   help="with --export: keep FILE's rows of other steps or seeds, replace the rest")
+    add_row_arguments(p, EXPORT_PATH)
     args = p.parse_args(argv)
     profile = get_profile(args.profile)
     for fps in args.fps:
@@ -419,5 +425,5 @@ if __name__ == "__main__":
     sys.exit(_cli())
 
 __all__ = ["EXPORT_PATH", "async_sets", "calibrated_row", "check_mix", "detector_jitter", "export",
-           "check_person_frames", "study_row", "jitter_rows", "merged_rows", "mixed_row", "person_period_sets", "run_async", "run_person_period",
+           "check_person_frames", "study_row", "add_row_arguments", "jitter_rows", "merged_rows", "mixed_row", "person_period_sets", "run_async", "run_person_period",
            "study_figure", "with_ratios"]
