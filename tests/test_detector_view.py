@@ -54,6 +54,8 @@ def test_view_stats_jitter_of_a_sideways_shake_and_gaps():
     assert np.isnan(gaps["e_px_jitter"])
     with pytest.raises(ConfigError, match="at least 3"):
         dv.view_stats(frames[:2], stamps[:2])
+    with pytest.raises(ConfigError, match="one stamp each"):
+        dv.view_stats(frames, stamps[:5])
 
 
 def test_band_stats_of_a_bar_in_a_crop():

@@ -97,14 +97,16 @@ def _robust_sd(x: np.ndarray) -> float:
 
 def view_stats(frames, stamps_s) -> dict:
     """:func:`contour_features` of one run's frames ((N, 360, 640, 3) in time order, stamps in s)
-    -> ``frames``, ``found_%``, ``reach_<row>_%`` (share of frames whose contour reaches each row)
+    -> ``frames``, ``found_%``, ``reach<row>_%`` (share of frames whose contour reaches each row)
     and per feature ``<key>`` (median) and ``<key>_jitter`` (1.4826 x the median absolute
     deviation of x_k - (x_(k-1) + x_(k+1)) / 2 over consecutive frames at most
     :data:`MAX_STEP_S` apart)."""
+    stamps_s = np.asarray(stamps_s, float)
+    if len(frames) < 3 or len(stamps_s) != len(frames):
+        raise ConfigError(f"view_stats: {len(frames)} frames and {len(stamps_s)} stamps: need at "
+                          "least 3 frames, one stamp each")
     feats = [contour_features(f) for f in frames]
-    if len(feats) < 3:
-        raise ConfigError(f"view_stats: {len(feats)} frames, need at least 3")
-    dt = np.diff(np.asarray(stamps_s, float))
+    dt = np.diff(stamps_s)
     ok = (dt[:-1] <= MAX_STEP_S) & (dt[1:] <= MAX_STEP_S)
     out = {"frames": len(feats), "found_%": 100.0 * float(np.mean([f["found"] for f in feats]))}
     for r in ROWS:
