@@ -13,6 +13,7 @@ other engine, so a closed loop run on another engine is not bit-identical to one
 """
 from __future__ import annotations
 
+import copy
 import io
 import statistics
 import warnings
@@ -83,7 +84,6 @@ def _runners(module, x, threads: int) -> dict:
 def _channels_last(module):
     """A copy of ``module`` whose 4-d weights are stored channels-last (the convolutions then
     run in that layout)."""
-    import copy
     return copy.deepcopy(module).to(memory_format=torch.channels_last)
 
 

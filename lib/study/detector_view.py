@@ -90,7 +90,9 @@ def contour_features(frame: np.ndarray) -> dict:
     return out
 
 
-def _robust_sd(x: np.ndarray) -> float:
+def robust_sd(x: np.ndarray) -> float:
+    """1.4826 x the median absolute deviation of the finite values of ``x`` (nan for none): the
+    jitter statistic of this module and of :func:`lib.study.timing_study.detector_jitter`."""
     x = x[np.isfinite(x)]
     return float(1.4826 * np.median(np.abs(x - np.median(x)))) if x.size else float("nan")
 
@@ -115,7 +117,7 @@ def view_stats(frames, stamps_s) -> dict:
         x = np.array([f[k] for f in feats], float)
         d2 = (x[1:-1] - (x[:-2] + x[2:]) / 2)[ok]
         out[k] = float(np.nanmedian(x)) if np.isfinite(x).any() else float("nan")
-        out[k + "_jitter"] = _robust_sd(d2)
+        out[k + "_jitter"] = robust_sd(d2)
     return out
 
 
@@ -351,6 +353,6 @@ if __name__ == "__main__":
     raise SystemExit(_cli())
 
 
-__all__ = ["ROWS", "contour_features", "view_stats", "pooled", "real_view", "sim_view", "check_width",
+__all__ = ["ROWS", "MAX_STEP_S", "robust_sd", "contour_features", "view_stats", "pooled", "real_view", "sim_view", "check_width",
            "width_track", "record_width_set", "width_rows", "sim_set_rows", "table", "export", "main", "load_export",
            "BANDS", "band_stats", "crop_view", "band_table", "band_figure"]

@@ -57,6 +57,7 @@ from lib.study import calibration_ablation as ab
 from lib.study import zoo
 from lib.study.camera_rate import (ZED_FPS, camera_substeps, period_substeps, record_async_set,
                                    record_fixed_period_set)
+from lib.study.detector_view import MAX_STEP_S as JITTER_MAX_STEP_S, robust_sd
 from lib.study.recording import RECORDING_CODE, data_version, ensure_datasets, record_specs
 
 EXPORT_PATH = Path(__file__).resolve().parents[2] / "docs" / "studies" / "timing_study.json"
@@ -162,9 +163,9 @@ def run_async(profile: Profile | None = None, fps: float = ZED_FPS, real_root: P
     calibration ablation's format (``step`` = ``async_pd_<fps>fps``, ``seed`` = the training's
     seed; None: the profile's, the recorded sets are the same for every training seed)."""
     name = f"async_pd_{fps:g}fps"
-    return study_row(name, f"none; the PD on every camera frame at {fps:g} FPS, the recorder keeping "
-                      "the real intervals", lambda p: async_sets(p, fps), name, profile, real_root,
-                progress, seed)
+    return study_row(name, f"none; the PD on every camera frame at {fps:g} FPS, the recorder "
+                           "keeping the real intervals", lambda p: async_sets(p, fps), name, profile,
+                     real_root, progress, seed)
 
 
 def run_person_period(profile: Profile | None = None, period_ms: float = 45.0,
@@ -189,11 +190,6 @@ def calibrated_row(profile: Profile | None = None, real_root: Path | None = None
                 ensure_datasets, None, profile, real_root, progress, seed)
 
 
-JITTER_MAX_STEP_S = 0.06
-"""Consecutive frames at most this far apart count in :func:`detector_jitter` (as the label
-statistics' rates)."""
-
-
 def detector_jitter(images, stamps_s, real: bool) -> dict:
     """How much the authors' detector's error e (px) moves from one frame to the next.
 
@@ -216,8 +212,7 @@ def detector_jitter(images, stamps_s, real: bool) -> dict:
     steps = np.abs(np.diff(e))[step_ok]
     return {"frames": int(len(e)), "found_%": float(100 * found.mean()) if len(e) else 0.0,
             "mean_abs_step_px": float(steps.mean()) if len(steps) else float("nan"),
-            "robust_sd_d2_px": (float(1.4826 * np.median(np.abs(d2 - np.median(d2))))
-                                if len(d2) else float("nan"))}
+            "robust_sd_d2_px": robust_sd(d2)}
 
 
 def jitter_rows(profile: Profile | None = None, real_root: Path | None = None,
