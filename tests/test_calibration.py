@@ -85,7 +85,24 @@ def test_fx_is_not_identifiable_for_a_level_camera():
 
 @pytest.fixture(scope="module")
 def synthetic():
+    """The renderer's camera, its tape without the sheen (the geometry fit's own test)."""
+    return C.synthetic_check(n=50, seed=1, sheen=False)
+
+
+@pytest.fixture(scope="module")
+def synthetic_sheen():
+    """The renderer as it is: the far tape pales as on the real frames."""
     return C.synthetic_check(n=50, seed=1)
+
+
+def test_the_sheen_moves_the_fitted_horizon(synthetic, synthetic_sheen):
+    # the paler far tape images narrower far widths: the fit puts both horizons higher (smaller
+    # rows) than without the sheen, and still within 3 px; the height stays within 3 %
+    for lens in ("left", "right"):
+        key = f"horizon_row_{lens}"
+        assert synthetic_sheen["error"][key] < synthetic["error"][key]
+        assert abs(synthetic_sheen["error"][key]) < 3.0
+    assert abs(synthetic_sheen["error"]["height_m"]) < 0.03 * synthetic_sheen["truth"]["height_m"]
 
 
 def test_synthetic_check_recovers_the_sim_camera(synthetic):

@@ -2,6 +2,7 @@
 lighting, walls, determinism."""
 import dataclasses
 import itertools
+import json
 import math
 
 import cv2
@@ -9,6 +10,7 @@ import numpy as np
 import pytest
 
 from lib import config
+from lib.sim import calib
 from lib.sim import camera as C
 from lib.sim.camera import CALIBRATION, CAM_X, CY_LENS, LENS_Y, VARIED, Lighting, StereoCamera
 from lib.sim.texture import paint_tape, tape_colours
@@ -26,11 +28,14 @@ def straight():
     """A long oval: 10 m straights, the car at its start, centred on the line, heading along it."""
     track = Track(centerline_from_segments([("S", 10.0), ("L", 2.5, 180), ("S", 10.0), ("L", 2.5, 180)]),
                   name="long-oval", source="long-oval")
-    cam = StereoCamera(track, bumper=False)
-    # one tape colour (the left lens's mean, inside the detector's window) for exact geometry: the
-    # calibrated patchy tape only partly passes the detector (test_tape_colours_...)
-    flat = dataclasses.replace(CALIBRATION.look["left"], tape_hue_sd=0.0, tape_sat_sd=0.0, tape_val_sd=0.0)
-    cam._lens_tex = {lens: paint_tape(cam.texture, flat) for lens in LENS_Y}
+    # one tape colour (the left lens's, inside the detector's window) and no sheen, for exact
+    # geometry: the calibrated patchy tape only partly passes the detector (test_tape_colours_...)
+    # and its sheen pales the far tape out of the detector's window (test_tape_pales_...)
+    seen = json.loads(calib.PATH.read_text())["tape"]["left"]   # the real tape's mean as seen
+    flat = dataclasses.replace(CALIBRATION.look["left"], tape_hue_sd=0.0, tape_sat_sd=0.0, tape_val_sd=0.0,
+                               tape_sat=seen["sat"]["mean"], tape_val=seen["val"]["mean"], sheen_k=0.0)
+    cam = StereoCamera(track, bumper=False, calibration=dataclasses.replace(
+        CALIBRATION, look={lens: flat for lens in LENS_Y}))
     return cam, (1.0, 0.0, 0.0)  # rear axle 1 m into the straight
 
 

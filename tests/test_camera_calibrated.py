@@ -62,7 +62,9 @@ def test_a_bad_calibration_file_is_one_config_error(tmp_path):
 
 @pytest.fixture(scope="module")
 def recovered():
-    return synthetic_check(n=50, seed=1, geometry=KNOWN)
+    # the tape's sheen off: it pales the far tape and biases the fit's horizons by ≈ -1.4 px
+    # (test_calibration.test_the_sheen_moves_the_fitted_horizon); the geometry fit is held here
+    return synthetic_check(n=50, seed=1, geometry=KNOWN, sheen=False)
 
 
 def test_synthetic_check_recovers_a_known_geometry(recovered):
@@ -75,8 +77,8 @@ def test_synthetic_check_recovers_a_known_geometry(recovered):
     assert abs(err["horizon_row_left"]) < 2.0 and abs(err["horizon_row_right"]) < 2.0   # (-1.1, -1.0)
     pitch = fit["values"]["pitch_deg_left"]
     assert pitch == pytest.approx(2.0, abs=0.3)                     # (2.18)
-    # the tape is drawn at its true 0.048 m: the fit's width is within 10 % (it was ~0.055)
-    assert abs(err["tape_width_m"]) < 0.1 * 0.048
+    # the tape is drawn at its true width: the fit's width is within 10 % (it was ~0.055 for 0.048)
+    assert abs(err["tape_width_m"]) < 0.1 * truth["tape_width_m"]
     for lens in ("left", "right"):                                   # blur-free border vanishing rows
         bh = fit["border_horizon"][lens]
         assert bh["n"] >= 20 and bh["median"] == pytest.approx(truth[f"horizon_row_{lens}"], abs=1.0)

@@ -14,7 +14,9 @@ read. What the file cannot identify stays a prior, and says so:
   vanishing rows (≈ 20.7 px; the stereo fit gives 13.7): every method puts it 10-30 px lower,
   the most solid finding. It is modelled as the right lens's principal point row;
 - fx: a prior (the ZED spec), not identifiable from floor lines (``camera.fx_px.prior``);
-- tape, floor and glare: per lens, from the real frames' statistics (lib.study.realstats).
+- tape, floor and glare: per lens, from the real frames' statistics (lib.study.realstats);
+- the tape's sheen (``tape_sheen``): per lens the Fresnel scale and the mirrored grey that pale
+  the far tape, and the tape's own colour before it (lib.sim.sheen, lib.study.tape_sheen).
 """
 from __future__ import annotations
 
@@ -25,6 +27,7 @@ from functools import lru_cache
 from pathlib import Path
 
 from lib.errors import ConfigError
+from lib.sim.sheen import check_sheen
 
 PATH = Path(__file__).with_name("calibration.json")
 """The committed calibration file."""
@@ -79,6 +82,10 @@ class LensLook:
     glare_blobs: float        # glare blobs (>= 3 crop px) per frame
     glare_p90: float          # blob area p90, crop px (mean of the two runs)
     glare_p99: float
+    sheen_k: float = 0.0      # the tape's mirrored share k (1 - sin a)^5 (0: no sheen), lib.sim.sheen
+    sheen_g: float = 0.0      # the grey the tape mirrors, V 0-255
+    tape_sat_seen: float | None = None   # the real tape's mean S and V as seen (with its sheen);
+    tape_val_seen: float | None = None   # None: tape_sat / tape_val
 
 
 @dataclass(frozen=True)
@@ -92,16 +99,22 @@ class Calibration:
 
 
 def _look(doc: dict, lens: str) -> LensLook:
+    """A lens's look; with a ``tape_sheen`` section the tape is painted in its fitted own colour
+    (``base_sat``, ``base_val``: the colour before the sheen mixes it) and mixed by ``k``, ``g``."""
     t, f, g = doc["tape"][lens], doc["floor"][lens], doc["glare"][lens]
     areas = list(g["blob_area_crop_px"].values())
+    sheen = doc.get("tape_sheen", {}).get(lens)
+    sat, val = (t["sat"]["mean"], t["val"]["mean"]) if sheen is None else (sheen["base_sat"], sheen["base_val"])
+    k, grey = (0.0, 0.0) if sheen is None else check_sheen(sheen["k"], sheen["g"])
     return LensLook(
         tape_hue=t["hue_unwrapped"]["mean"], tape_hue_sd=t["hue_unwrapped"]["sd"],
-        tape_sat=t["sat"]["mean"], tape_sat_sd=t["sat"]["sd"], tape_val=t["val"]["mean"], tape_val_sd=t["val"]["sd"],
+        tape_sat=sat, tape_sat_sd=t["sat"]["sd"], tape_val=val, tape_val_sd=t["val"]["sd"],
         tape_share_in_window=t["share_in_authors_window_core"], floor_val=f["mean_val"],
         floor_frame_sd=f["per_frame_mean_val_sd"], floor_within_std=f["within_frame_std_val"],
         floor_sat=f["sat_mean"], floor_bgr=tuple(float(v) for v in f["bgr_mean"]),
         glare_probability=g["probability"], glare_blobs=g["blobs_per_frame"],
-        glare_p90=sum(a["p90"] for a in areas) / len(areas), glare_p99=sum(a["p99"] for a in areas) / len(areas))
+        glare_p90=sum(a["p90"] for a in areas) / len(areas), glare_p99=sum(a["p99"] for a in areas) / len(areas),
+        sheen_k=k, sheen_g=grey, tape_sat_seen=t["sat"]["mean"], tape_val_seen=t["val"]["mean"])
 
 
 def geometry_from(doc: dict) -> CameraGeometry:
@@ -142,6 +155,19 @@ def _load(path: str) -> Calibration:
 def load_calibration(path=None) -> Calibration:
     """The calibration in ``path`` (default: the committed lib/sim/calibration.json), cached."""
     return _load(str(Path(path) if path is not None else PATH))
+
+
+def without_sheen(calibration: Calibration) -> Calibration:
+    """``calibration`` with the tape's sheen undone in both lenses: no mixing, and the tape
+    painted in the real tape's mean colour as seen (as the renderer did before the sheen)."""
+    from dataclasses import replace
+
+    def plain(look: LensLook) -> LensLook:
+        sat = look.tape_sat if look.tape_sat_seen is None else look.tape_sat_seen
+        val = look.tape_val if look.tape_val_seen is None else look.tape_val_seen
+        return replace(look, sheen_k=0.0, tape_sat=sat, tape_val=val)
+    return replace(calibration, look={lens: plain(look) for lens, look in calibration.look.items()},
+                   source=f"{calibration.source} (no tape sheen)")
 
 
 def lens_gains(lens: str, calibration=None) -> tuple:

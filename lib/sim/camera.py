@@ -18,6 +18,10 @@ Appearance per lens from the calibration (:mod:`lib.sim.calib`): the floor textu
 is painted per lens from that lens's real tape HSV distribution (patchy, ≈ 8 cm patches); the
 right lens's floor gets its real white balance (gains = right / left real floor BGR: darker,
 a faint green cast). Both lenses' textures are baked once per lighting with its tone curve.
+The glossy tape mirrors the grey room, the more the flatter it is seen (lib.sim.sheen: Schlick's
+Fresnel share, fitted per lens): the far tape pales and brightens as the real one does. The
+texture pyramid carries the tape's coverage as a fourth channel, so the warp gives each frame
+pixel its tape share, and only those pixels are mixed.
 
 The room: the floor texture (lib.sim.texture) ends ≈ 1.2 m beyond the lanes, where walls with
 furniture at their foot stand; the floor meets them 10-25 % down the 224x224 crop, as in the
@@ -43,8 +47,9 @@ import numpy as np
 from lib import config
 from lib.sim.lighting import VARIED, Lighting  # noqa: F401 - re-exported (lib.sim.camera.Lighting)
 from lib.sim.bumper import BUMPER_BGR, BUMPER_THICK, BUMPER_TOP, bumper_colour, bumper_patch  # noqa: F401
-from lib.sim.calib import CameraGeometry, lens_gains, load_calibration
+from lib.sim.calib import Calibration, CameraGeometry, lens_gains, load_calibration
 from lib.sim.lighting import GLARE_CLASSES, GLARE_RANGE, glare_sprites, soft_shadows
+from lib.sim.sheen import apply_sheen, row_weights
 from lib.sim.texture import FLOOR_BGR, floor_texture, paint_tape
 from lib.sim.track import load_track
 
@@ -112,15 +117,19 @@ class StereoCamera:
 
     ``seed`` picks the floor texture's details and the default noise stream; ``bumper=False``
     leaves the car's bumper out; ``geometry`` (a :class:`~lib.sim.calib.CameraGeometry`,
-    default the calibration's) sets height, focal length, principal point rows and pitch.
+    default the calibration's) sets height, focal length, principal point rows and pitch;
+    ``calibration`` (a :class:`~lib.sim.calib.Calibration`, default the file's) the lenses' tape
+    colours, white balance and sheen.
     Per-lighting assets (tone, cast and shadows baked into the textures, noise bank, glare
     sprites) are cached for the last two lightings.
     """
 
-    def __init__(self, track="paper", seed: int = 0, bumper: bool = True, geometry: CameraGeometry | None = None):
+    def __init__(self, track="paper", seed: int = 0, bumper: bool = True, geometry: CameraGeometry | None = None,
+                 calibration: Calibration | None = None):
         self.track = load_track(track)
+        self.calibration = calibration or CALIBRATION
         self.seed = seed
-        self.geometry = g = geometry or GEOMETRY
+        self.geometry = g = geometry or self.calibration.geometry
         self.height, self.fx, self.fy, self.cx, self.pitch = g.height, g.fx, g.fy, g.cx, g.pitch
         self.texture = floor_texture(self.track, seed)
         self._rng = config.make_rng(seed, "camera-noise")
@@ -130,7 +139,12 @@ class StereoCamera:
         self.r0 = self._view["left"]["r0"]
         self._last = (None, None)  # the last lighting and its assets
         self._bumper = {lens: bumper_patch(lens) if bumper else None for lens in LENS_Y}
-        self._lens_tex = {"left": self.texture.image}
+        # the texture's image holds the left lens's tape in the file's colours
+        self._lens_tex = {"left": self.texture.image} if calibration is None else {}
+        tex = self.texture
+        self._coverage = np.zeros(tex.image.shape[:2], np.uint8)   # the red tape's share per texel
+        self._coverage[tex.tape_idx] = np.round(tex.tape_alpha * 255).astype(np.uint8)
+        self._buf = np.empty((H, W, 4), np.uint8)   # the warped floor: BGR + tape coverage
 
     def _lens_view(self, lens: str) -> dict:
         """Per-lens rendering constants: first floor row, far darkening, pyramid bands, blur bands."""
@@ -158,8 +172,11 @@ class StereoCamera:
         edges = np.linspace(max(r0, int(cy + 0.35 * (H - cy))), H, BLUR_BANDS + 1).astype(int)
         mid = 0.5 * (edges[:-1] + edges[1:]) - cy
         blur = [(int(a), int(b_), float(m * m / (self.fy * self.height))) for a, b_, m in zip(edges[:-1], edges[1:], mid)]
+        look = self.calibration.look[lens]
+        sheen = (row_weights(H - r0, r0, look.sheen_k, g.horizon_row(lens), self.fy)
+                 if look.sheen_k > 0 else None)
         return {"cy": cy, "r0": r0, "far": far, "far_stop": far_stop, "bands": bands, "blur": blur,
-                "wall_row0": int(round(WALL_ROW0 + cy - CY))}
+                "wall_row0": int(round(WALL_ROW0 + cy - CY)), "sheen": sheen}
 
     # --- geometry -------------------------------------------------------------------------
     @staticmethod
@@ -245,10 +262,14 @@ class StereoCamera:
         np.copyto(frame[:r0], assets["wall_block"][:r0])  # the plain wall, already darkened
         M = self.homography(x, y, yaw, lens)
         pyramid = self._pyramid(assets, lens)
+        buf = self._buf   # BGR + the tape's coverage (4 channels warp faster than 3)
         for a, b, level, S, T in view["bands"]:
-            cv2.warpPerspective(pyramid[level], S @ M @ T, (W, b - a), dst=frame[a:b],
+            cv2.warpPerspective(pyramid[level], S @ M @ T, (W, b - a), dst=buf[a:b],
                                 flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                                borderMode=cv2.BORDER_CONSTANT, borderValue=assets["wall"])
+                                borderMode=cv2.BORDER_CONSTANT, borderValue=(*assets["wall"], 0))
+        cv2.cvtColor(buf[r0:], cv2.COLOR_BGRA2BGR, dst=frame[r0:])
+        if view["sheen"] is not None:   # the glossy tape mirrors the room, more the farther it is
+            apply_sheen(frame, cv2.extractChannel(buf[r0:], 3), r0, view["sheen"], assets["sheen_g"][lens])
         hits = self.wall_hits(x, y, yaw, lens)
         if hits is not None:
             self._walls(frame, *hits, assets, view)
@@ -358,7 +379,7 @@ class StereoCamera:
             # the lens's tape colours and white balance (the right lens's copy is not kept: memory)
             img, own = self._lens_tex.get(lens), False
             if img is None:
-                img, own = paint_tape(self.texture, CALIBRATION.look[lens], lens_gains(lens)), True
+                img, own = paint_tape(self.texture, self.calibration.look[lens], lens_gains(lens, self.calibration)), True
             if L.shadows > 0:
                 shade = soft_shadows(self.texture, L.shadows, L.shadow_seed)
                 img, own = (img if own else img.copy()), True
@@ -366,7 +387,7 @@ class StereoCamera:
                     img[..., ch] = img[..., ch] * shade
             if L != _CONSTANT:
                 img = cv2.LUT(img, assets["lut"], dst=img if own else None)
-            levels = [img]
+            levels = [np.dstack([img, self._coverage])]   # BGR + the tape's coverage
             for _ in MIP_ROWS:
                 levels.append(cv2.resize(levels[-1], None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA))
             pyr[lens] = levels
@@ -401,7 +422,10 @@ class StereoCamera:
                   "walls": walls, "mirror": np.clip(np.round(diff) + 128, 0, 255).astype(np.uint8),
                   "bumper": {lens: None if self._bumper[lens] is None else cv2.LUT(bumper_colour(self._bumper[lens], lens), lut)
                              for lens in LENS_Y},
-                  "noise": None, "glare": None}
+                  "noise": None, "glare": None,
+                  "sheen_g": {lens: tuple(int(v) for v in cv2.LUT(np.full((1, 1, 3), round(self.calibration.look[lens].sheen_g),
+                                                                          np.uint8), lut)[0, 0])
+                              for lens in LENS_Y}}
         if lighting.glare > 0:
             n = int(math.ceil(GLARE_RANGE[1] / lighting.glare_spacing))
             I, J = np.meshgrid(np.arange(-n, n + 1), np.arange(-n, n + 1))

@@ -48,9 +48,11 @@ from lib.data.real import scan_real_folder
 from lib.errors import ConfigError
 from lib.io import atomic_write
 from lib.sim import camera
+from lib.sim.calib import SCHEMA, geometry_from, parse_calibration, without_sheen
 from lib.sim.track import load_track
 from lib.study.calibration_features import (JPEG_QUALITY, MIN_WIDTH_PX, border_vanishing_rows, frame_features,
                                             stereo_pairs, to_crop)
+from lib.study import tape_sheen
 from lib.study.realstats import calibration_sections, folder_latency, folder_stats
 
 CX, CY = 320.0, 180.0
@@ -151,6 +153,8 @@ class CameraFit:
     """The alternative scale anchor: tape width fixed, baseline fitted."""
     heading_deg: list = field(default_factory=list)
     """Mean and sd of the per-pair tape heading ψ (deg)."""
+    renderer_width: dict = field(default_factory=dict)
+    """The tape width refitted in the renderer's geometry (:func:`renderer_width`)."""
 
     def to_json(self) -> str:
         """The fit as a JSON string."""
@@ -263,7 +267,25 @@ def fit_camera(folders=None, boot: int = 12, seed: int = 0, stride: int = 1, max
     fit.folders = [Path(f).name for f in folders]
     fit.n_frames = counts
     fit.border_horizon = border_horizon(all_feats, np.array(all_cams))
+    fit.renderer_width = renderer_width(pairs, geometry_from({"camera": camera_section(fit)}))
     return fit
+
+
+def renderer_width(pairs: list, geometry) -> dict:
+    """The tape width (and FWHM offset) that the real widths per row imply in the renderer's
+    ``geometry`` (a lib.sim.calib.CameraGeometry: its height and horizon rows held fixed).
+
+    The full fit's width (``tape_width_m_implied``) belongs to its own horizons, the left one
+    ≈ 28 px above the renderer's level lens; a pixel width is W (v - horizon) / h, so in the
+    renderer's geometry the same real widths need a wider tape. This is the width the floor
+    texture should draw (the ``paper`` track's ``line_width``)."""
+    fixed = {"B": config.ZED_BASELINE, "f": float(geometry.fx), "h": float(geometry.height),
+             "vh": float(geometry.horizon_row("left")), "vhR": float(geometry.horizon_row("right"))}
+    r, p, per = StereoTapeModel(pairs, fixed).solve(free=("W", "cw"))
+    return {"tape_width_m": float(p["W"]), "width_offset_px": float(p["cw"]),
+            "rms_width_px": float(np.sqrt(np.nanmean(per[:, 1] ** 2))),
+            "rms_centre_px": float(np.sqrt(np.mean(per[:, 0] ** 2))), "n_pairs": len(pairs),
+            "held": {k: v for k, v in fixed.items()}}
 
 
 def sim_truth(geometry=None) -> dict:
@@ -274,12 +296,16 @@ def sim_truth(geometry=None) -> dict:
             "baseline_m": float(camera.LENS_Y["left"] - camera.LENS_Y["right"])}
 
 
-def synthetic_check(n: int = 60, seed: int = 1, boot: int = 0, track: str = "paper", geometry=None) -> dict:
+def synthetic_check(n: int = 60, seed: int = 1, boot: int = 0, track: str = "paper", geometry=None,
+                    sheen: bool = True) -> dict:
     """Render ``n`` stereo pairs on the first straight of ``track`` with the simulator's camera at
     known parameters (``geometry``, a lib.sim.calib.CameraGeometry; default the renderer's own),
     run them through the real-frame pipeline (224 crop, JPEG q85, features, fit) and compare
-    -> {"truth", "fit" (CameraFit as a dict), "error"}. Nothing is monkeypatched."""
-    cam = camera.StereoCamera(track, seed=seed, geometry=geometry)
+    -> {"truth", "fit" (CameraFit as a dict), "error"}. ``sheen=False`` renders the tape without
+    its sheen (lib.sim.sheen), which pales the far tape and so narrows its far widths: the fit's
+    horizons then come out 1-1.5 px higher in the image (docs/DECISIONS.md). Nothing is monkeypatched."""
+    cal = camera.CALIBRATION if sheen else without_sheen(camera.CALIBRATION)
+    cam = camera.StereoCamera(track, seed=seed, geometry=geometry, calibration=cal)
     trk = cam.track
     rng = config.make_rng(seed, "calibration-synthetic")
     stamps, cams, feats = [], [], []
@@ -304,6 +330,12 @@ def synthetic_check(n: int = 60, seed: int = 1, boot: int = 0, track: str = "pap
 def write_calibration(fit: CameraFit, stats: dict, path) -> Path:
     """Write the renderer's calibration file: the camera from ``fit`` plus the appearance and
     timing sections of ``stats`` (:func:`lib.study.realstats.calibration_sections`) -> path."""
+    doc = {"schema": "racecar-il calibration 1", "camera": camera_section(fit), **stats}
+    return atomic_write(path, json.dumps(doc, indent=1, default=float) + "\n")
+
+
+def camera_section(fit: CameraFit) -> dict:
+    """The calibration file's ``camera`` section from ``fit``."""
     v, sd = fit.values, fit.sd
     cam = {"height_m": {"value": v["height_m"], "sd": sd.get("height_m")},
            "horizon_row": {lens: {"value": v[f"horizon_row_{lens}"], "sd": sd.get(f"horizon_row_{lens}"),
@@ -313,13 +345,13 @@ def write_calibration(fit: CameraFit, stats: dict, path) -> Path:
                      "note": "not identifiable from floor lines (fx_check); the ZED-spec prior"},
            "baseline_m": {"value": fit.fixed["baseline_m"], "fixed": True,
                           "note": "config.ZED_BASELINE, the scale anchor"},
-           "tape_width_m_implied": v["tape_width_m"], "width_anchor_alternative": fit.width_anchor,
+           "tape_width_m_implied": v["tape_width_m"], "tape_width_m_renderer": fit.renderer_width,
+           "width_anchor_alternative": fit.width_anchor,
            "fx_check": fit.fx_check,
            "evidence": {"folders": fit.folders, "n_pairs": fit.n_pairs, "n_frames": fit.n_frames,
                         "rms_centre_px": fit.rms_centre_px, "rms_width_px": fit.rms_width_px,
                         "method": "lib.study.calibration.fit_camera (flat-floor pinhole, stereo, variable projection)"}}
-    doc = {"schema": "racecar-il calibration 1", "camera": cam, **stats}
-    return atomic_write(path, json.dumps(doc, indent=1, default=float) + "\n")
+    return cam
 
 
 def lighting_section(stats: dict) -> dict:
@@ -340,7 +372,8 @@ def build_calibration(path, root=None, boot: int = 12, stride: int = 2, seed: in
     """Fit on the two training folders only (config.REAL_TRAIN_DIRS under ``root``, default
     RACECAR_REAL_DATA) and write the calibration file: camera (:func:`fit_camera`), appearance
     and timing (:func:`lib.study.realstats.folder_stats`, image statistics of every
-    ``stride``-th frame) and the PD latency (:func:`lib.study.realstats.folder_latency`, PD run)."""
+    ``stride``-th frame), the tape's sheen (:func:`lib.study.tape_sheen.calibration_section`, in
+    the fitted geometry) and the PD latency (:func:`lib.study.realstats.folder_latency`, PD run)."""
     root = Path(root) if root is not None else config.real_data_root()
     if root is None:
         raise ConfigError("RACECAR_REAL_DATA is unset: pass root")
@@ -351,4 +384,6 @@ def build_calibration(path, root=None, boot: int = 12, stride: int = 2, seed: in
     sections["lighting"] = lighting_section(stats)
     sections["jpeg"] = {"quality": JPEG_QUALITY, "evidence": "the real files' luminance quantisation tables "
                         "(lib.study.calibration_features.JPEG_QUALITY); the renderer's jpeg_roundtrip"}
+    draft = parse_calibration({"schema": SCHEMA, "camera": camera_section(fit), **sections}, "draft")
+    sections["tape_sheen"] = tape_sheen.calibration_section(folders, calibration=draft)
     return write_calibration(fit, sections, path)
