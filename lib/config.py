@@ -99,6 +99,10 @@ PD_LATENCY_MS = 30.0
 the OpenCV pipeline in Python take about 20-40 ms on a TX2, so under one 40 ms frame period."""
 ACTUATION_MS = 20.0
 """Modelled actuation delay (ROS message, VESC, servo PWM), ms, for every controller."""
+POLICY_ENGINE = "onnxruntime"
+"""How a learned controller runs its network in the closed loop (lib.control.policy.ENGINES):
+onnxruntime, ≈ 3x faster than eager torch for the ResNet-18 at batch 1 on one thread, as a car's
+deployment would export it (the paper's TensorRT step starts from ONNX)."""
 
 # --------------------------------------------------------------------------------------------
 # Recorded data

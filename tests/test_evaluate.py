@@ -15,7 +15,7 @@ from lib.cli import main
 from lib.data import DriveLog
 from lib.models.checkpoint import load_checkpoint
 from lib.data.dataset import TorchFrames, build_frameset, zscore_stats
-from lib.errors import CheckpointError, DataError
+from lib.errors import CheckpointError, ConfigError, DataError
 from lib.control.policy import ModelPolicy
 from lib.learning.evaluate import (constant_baseline, evaluate_checkpoint, metrics, plot_predictions,
                                    predict, previous_label_baseline)
@@ -103,7 +103,8 @@ def test_policy_buffer_matches_offline_preprocessing_bit_for_bit():
     mean, std = zscore_stats(fs)
     offline = TorchFrames(fs, mean, std)
     model = Recorder(3)
-    policy = ModelPolicy(model, {"input_hw": hw, "mean": mean, "std": std, "seq_len": 3})
+    # eager: the recorder sees the very tensors the policy builds (onnxruntime would run a copy)
+    policy = ModelPolicy(model, {"input_hw": hw, "mean": mean, "std": std, "seq_len": 3}, engine="eager")
     assert policy.cameras == ("left",)
     live = [policy.preprocess(f) for f in log.images]
     for k, frame in enumerate(log.images):
@@ -133,6 +134,25 @@ def test_policy_saturates_and_reads_its_lens():
     assert right.cameras == ("right",) and right(obs) == pytest.approx(0.2)
     with pytest.raises(DataError, match="no 'left' frame"):
         ModelPolicy(Recorder(1), pre)(obs)
+
+
+@pytest.mark.parametrize("name,seq_len", [("cnn", 1), ("cnn_lstm", 3), ("cnn_node", 3)])
+def test_policy_engines_agree(name, seq_len):
+    # onnxruntime runs the trunk (cached features) or the whole model; eager torch the same
+    # weights: the commands agree up to float rounding, call after call
+    from lib.models import build_model
+    config.seed_everything(0)
+    hw = (32, 32) if name == "cnn" else (66, 200)
+    model = build_model(name, input_hw=list(hw))
+    pre = {"input_hw": hw, "mean": [0.4, 0.4, 0.4], "std": [0.2, 0.2, 0.2], "seq_len": seq_len}
+    eager, ort = ModelPolicy(model, pre, engine="eager"), ModelPolicy(model, pre, engine="onnxruntime")
+    assert eager.engine == "eager" and ort.engine == "onnxruntime"
+    assert not model.training   # exporting for onnxruntime leaves the shared model in eval mode
+    frames = make_log(5).images
+    diffs = [abs(eager(f) - ort(f)) for f in frames]
+    assert max(diffs) < 1e-5
+    with pytest.raises(ConfigError, match="engine must be one of eager, onnxruntime"):
+        ModelPolicy(model, pre, engine="tensorrt")
 
 
 @pytest.fixture(scope="module")

@@ -336,7 +336,8 @@ def test_policy_latency_ms(tmp_path):
     before = torch.get_num_threads()
     lat = timing.policy_latency_ms(ckpt, n=12, track="oval", threads=1)
     assert torch.get_num_threads() == before  # restored
-    assert set(lat) == {"mean_ms", "median_ms", "p95_ms", "budget_ms", "threads"}
+    assert set(lat) == {"mean_ms", "median_ms", "p95_ms", "budget_ms", "threads", "engine"}
+    assert lat["engine"] == config.POLICY_ENGINE
     for k in ("mean_ms", "median_ms", "p95_ms"):
         assert math.isfinite(lat[k]) and lat[k] > 0
     assert lat["median_ms"] <= lat["p95_ms"]

@@ -14,9 +14,7 @@ other engine, so a closed loop run on another engine is not bit-identical to one
 from __future__ import annotations
 
 import copy
-import io
 import statistics
-import warnings
 
 import numpy as np
 import torch
@@ -24,6 +22,7 @@ import torch
 from lib import config
 from lib.bench.models import DEFAULT_FRAMES, _time_ms
 from lib.models import build_model
+from lib.models.export import Trunk, onnx_runner
 from lib.study.report import markdown_table
 
 ENGINES = ("eager", "channels-last", "onnxruntime")
@@ -32,17 +31,6 @@ ENGINES = ("eager", "channels-last", "onnxruntime")
 
 def add_arguments(parser) -> None:
     """No options beyond the shared ``--frames`` and ``--threads`` of ``python -m lib bench``."""
-
-
-class _Trunk(torch.nn.Module):
-    """A sequence model's per-frame trunk (``encode``: (B, 3, H, W) -> (B, F)) as a module."""
-
-    def __init__(self, model):
-        super().__init__()
-        self.model = model
-
-    def forward(self, x):
-        return self.model.encode(x)
 
 
 def _cases(cnn_input: int):
@@ -54,23 +42,8 @@ def _cases(cnn_input: int):
         cases.append((f"cnn (ResNet-18) {hw}x{hw}", model, x))
     lstm = build_model("cnn_lstm", input_hw=config.PILOTNET_HW).eval()
     x = torch.randn(1, 3, *config.PILOTNET_HW, generator=config.torch_generator(0, "bench-engines", "trunk"))
-    cases.append(("cnn_lstm trunk (encode) 66x200", _Trunk(lstm).eval(), x))
+    cases.append(("cnn_lstm trunk (encode) 66x200", Trunk(lstm).eval(), x))
     return cases
-
-
-def _onnx_runner(module, x, threads: int):
-    """``f(x) -> ndarray`` running ``module`` exported to ONNX in memory on onnxruntime's CPU
-    provider with ``threads`` intra-op threads."""
-    import onnxruntime as ort
-    buf = io.BytesIO()
-    with torch.no_grad(), warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        torch.onnx.export(module, (x,), buf, dynamo=False, input_names=["x"], output_names=["y"],
-                          dynamic_axes={"x": {0: "batch"}, "y": {0: "batch"}})
-    opts = ort.SessionOptions()
-    opts.intra_op_num_threads, opts.inter_op_num_threads = threads, 1
-    session = ort.InferenceSession(buf.getvalue(), opts, providers=["CPUExecutionProvider"])
-    return lambda inp: session.run(None, {"x": inp.numpy()})[0]
 
 
 def _runners(module, x, threads: int) -> dict:
@@ -78,7 +51,12 @@ def _runners(module, x, threads: int) -> dict:
     eager = lambda inp: module(inp).numpy()                               # noqa: E731
     last = _channels_last(module)
     return {"eager": eager, "channels-last": lambda inp: last(inp).numpy(),
-            "onnxruntime": _onnx_runner(module, x, threads)}
+            "onnxruntime": _torch_in(onnx_runner(module, x, threads))}
+
+
+def _torch_in(run):
+    """``run`` (ndarray -> ndarray) taking a tensor."""
+    return lambda inp: run(inp.numpy())
 
 
 def _channels_last(module):

@@ -15,6 +15,8 @@ dynamic; T, H and W are those of the example.
 """
 from __future__ import annotations
 
+import io
+
 import json
 import os
 import warnings
@@ -110,6 +112,40 @@ def export_onnx(model: torch.nn.Module, example: torch.Tensor, path) -> Path:
                           output_names=["steering"], dynamic_axes={"x": {0: "batch"},
                                                                    "steering": {0: "batch"}})
     return path
+
+
+class Trunk(torch.nn.Module):
+    """A sequence model's per-frame trunk (``encode``: (B, 3, H, W) -> (B, F)) as a module, so
+    that it can be exported and run on its own."""
+
+    def __init__(self, model: torch.nn.Module):
+        super().__init__()
+        self.model = model
+        self.train(model.training)   # the wrapper's mode is the model's (a later .train() sets both)
+
+    def forward(self, x):
+        return self.model.encode(x)
+
+
+def onnx_runner(module: torch.nn.Module, example: torch.Tensor, threads: int = 1):
+    """``f(x: ndarray float32) -> ndarray``: ``module`` (eval mode) exported to ONNX in memory
+    (batch axis dynamic) and run on onnxruntime's CPU provider with ``threads`` intra-op threads.
+    Its outputs differ from eager mode by float rounding only (``python -m lib bench engines``:
+    at most ≈ 1e-7), not bit for bit."""
+    try:
+        import onnx  # noqa: F401  (torch.onnx needs it to write the graph)
+        import onnxruntime as ort
+    except ImportError:
+        raise ConfigError("onnxruntime or onnx is not installed: use the eager engine") from None
+    buf = io.BytesIO()
+    with torch.no_grad(), _quiet_eval(module), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        torch.onnx.export(module, (example,), buf, dynamo=False, input_names=["x"], output_names=["y"],
+                          dynamic_axes={"x": {0: "batch"}, "y": {0: "batch"}})
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads, opts.inter_op_num_threads = int(threads), 1
+    session = ort.InferenceSession(buf.getvalue(), opts, providers=["CPUExecutionProvider"])
+    return lambda x: session.run(None, {"x": x})[0]
 
 
 def onnx_session(path):

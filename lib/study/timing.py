@@ -19,7 +19,8 @@ from lib.sim.world import CarState, Observation
 
 def policy_latency_ms(checkpoint, n: int = 60, track: str = "paper", threads: int = 1,
                       use_cache: bool = True) -> dict:
-    """Inference time per frame of a checkpoint's policy on rendered frames, 1 torch thread.
+    """Inference time per frame of a checkpoint's policy on rendered frames, 1 thread, on the
+    closed loop's engine (``config.POLICY_ENGINE``).
 
     Returns mean, median and p95 in ms over ``n`` calls (after 5 warm-up calls), buffering and
     preprocessing included: what the controller costs inside the 40 ms frame period. The first
@@ -29,7 +30,7 @@ def policy_latency_ms(checkpoint, n: int = 60, track: str = "paper", threads: in
     """
     path = Path(checkpoint)
     store = cache.JsonCache(path.with_name(path.name + ".latency.json"), tag=file_digest(path))
-    key = cache.content_key(n, track, threads)
+    key = cache.content_key(n, track, threads, config.POLICY_ENGINE)
     if use_cache:
         hit = store.get(key)
         cache.count("latency", hit=hit is not None)
@@ -45,7 +46,7 @@ def policy_latency_ms(checkpoint, n: int = 60, track: str = "paper", threads: in
         ms = np.asarray(policy.timings_ms[5:])
     result = {"mean_ms": float(ms.mean()), "median_ms": float(np.median(ms)),
               "p95_ms": float(np.percentile(ms, 95)), "budget_ms": 1000 * config.DT,
-              "threads": threads}
+              "threads": threads, "engine": config.POLICY_ENGINE}
     if use_cache:
         store.put({key: result})
     return result
