@@ -59,6 +59,21 @@ def test_undo_person_steers_continuously(tmp_path):
     assert not np.array_equal(fitted, cont)
 
 
+def test_undo_sheen_and_width_change_the_tape(tmp_path):
+    # the first frame of each set shows the same start pose: only the tape's look differs
+    from lib.study.calibration_features import to_crop
+    from lib.study.tape_sheen import band_profile
+    first = {name: load_logs(_record(tmp_path, "pd", undo, name=name), "left")[0].images[0]
+             for name, undo in (("cal", None), ("plain", Undo(sheen=True)),
+                                ("wide", Undo(tape_width_m=abl.UNFITTED_TAPE_WIDTH_M)))}
+    prof = {k: band_profile([to_crop(v)]) for k, v in first.items()}
+    far = [i for i, b in enumerate(prof["cal"]) if b["px"] >= 20 and prof["plain"][i]["px"] >= 20][:3]
+    assert far and all(prof["plain"][i]["S"] > prof["cal"][i]["S"] + 5 for i in far)   # no sheen: redder far tape
+    px = {k: sum(b["px"] for b in p) for k, p in prof.items()}
+    assert px["wide"] > 1.1 * px["cal"]                                                    # 0.048 m > 0.038 m
+    assert Undo(sheen=True).tag() == {"sheen": True}
+
+
 def test_undo_tag_names_only_what_is_undone():
     assert Undo().tag() == {}
     assert Undo(timing=True).tag() == {"timing": True}

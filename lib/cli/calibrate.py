@@ -75,8 +75,8 @@ def register(subparsers) -> None:
     q = subparsers.add_parser("calibration-ablation", help="sim-to-real with one calibration step undone at a time",
                               description=__doc__.split("\n\n")[-1].strip(),
                               formatter_class=argparse.RawDescriptionHelpFormatter)
-    q.add_argument("--steps", default="calibrated,geometry,timing,jpeg,person",
-                   help="comma-separated steps (default all: calibrated,geometry,timing,jpeg,person)")
+    q.add_argument("--steps", default="calibrated,geometry,timing,jpeg,person,sheen,width",
+                   help="comma-separated steps (default all: calibrated,geometry,timing,jpeg,person,sheen,width)")
     q.add_argument("--profile", choices=tuple(config.PROFILES),
                    help="sizes of the sets and the training (default: $RACECAR_PROFILE or default)")
     q.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")

@@ -246,6 +246,12 @@ class Track:
         """The curve ``offset`` m left of the centreline, (K, 2) m (e.g. the lane edges)."""
         return self.xy + offset * self.normals
 
+    def with_line_width(self, width_m: float) -> "Track":
+        """This track with its red centre tape ``width_m`` wide (lane and borders unchanged; a
+        new geometry key, so a new floor texture)."""
+        return Track(self.points, name=self.name, lane_width=self.lane_width, line_width=width_m,
+                     border_width=self.border_width, source=f"{self.source} (tape {width_m:g} m)")
+
     def reversed(self) -> "Track":
         """The same track driven the other way (s = 0 at the same point)."""
         rev = object.__new__(Track)

@@ -14,9 +14,10 @@ Each step costs about 10 CPU minutes in the default profile (recording 6000 ster
 runs it and ``--export`` writes the rows to ``docs/studies/calibration_ablation.json``, which
 notebook 03 shows (:func:`recorded_rows`) with the command and profile that produced it.
 
-Steps that cannot be undone without a second renderer are not in the table: the floor and tape
-appearance (colours, glare, reflections) and the motion blur and sensor noise are part of
-lib.sim.camera's one rendering path.
+The tape's sheen and its width are undone through the renderer's own options (a calibration
+without the sheen, a track with the former width). Steps that cannot be undone without a second
+renderer are not in the table: the floor's appearance (colours, glare, reflections) and the
+motion blur and sensor noise are part of lib.sim.camera's one rendering path.
 """
 from __future__ import annotations
 
@@ -46,6 +47,8 @@ BASE_RECIPE = "cnn_lstm_sim"
 """The model of every row: notebook 03's enriched CNN-LSTM (both lenses, PD + person both ways)."""
 UNCALIBRATED_GEOMETRY = CameraGeometry(height=0.22, cy_left=LEVEL_ROW, cy_right=LEVEL_ROW)
 """The camera before the fit: 0.22 m high, both lenses level (docs/DECISIONS.md, calibration)."""
+UNFITTED_TAPE_WIDTH_M = 0.048
+"""The paper track's tape width before it was refitted in the renderer's geometry, m."""
 CONTINUOUS_PERSON = {"reaction_time": 0.0, "min_hold": 0.0, "deadband": 0.0, "rate_limit": 10.0,
                      "gain": 1.0}
 """The person-like driver without its fitted reaction time, hold, dead-band and rate limit:
@@ -71,6 +74,10 @@ STEPS = {
     "jpeg": Step("recorder's JPEG undone: raw frames in the training bags", Undo(raw_frames=True)),
     "person": Step("person driver's fit undone: continuous steering, no reaction time",
                    Undo(person=dict(CONTINUOUS_PERSON))),
+    "sheen": Step("tape sheen undone: one tape colour at every distance (the real mean as seen)",
+                  Undo(sheen=True)),
+    "width": Step(f"tape width undone: drawn {UNFITTED_TAPE_WIDTH_M:g} m wide (the track file's value before "
+                  "the width was fitted)", Undo(tape_width_m=UNFITTED_TAPE_WIDTH_M)),
 }
 """The ablation's rows, by name."""
 TRAIN_SETS = zoo.recipe(BASE_RECIPE).sets

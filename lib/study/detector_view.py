@@ -47,7 +47,7 @@ from lib.data.sources import load_logs
 from lib.errors import ConfigError, one_line
 from lib.io import atomic_write
 from lib.progress import tqdm
-from lib.sim.track import MAX_WIDTH, Track, load_track
+from lib.sim.track import MAX_WIDTH, Track, load_track  # noqa: F401 - Track: width_track's type
 from lib.study.calibration_ablation import recorded_rows
 from lib.study.calibration_features import tape_component
 from lib.study.realstats import in_tape_window, unwrap_hue
@@ -206,10 +206,7 @@ def check_width(width_m: float) -> float:
 
 def width_track(width_m: float, track: str = "paper") -> Track:
     """``track`` with its red centre tape drawn ``width_m`` wide (lane and borders unchanged)."""
-    base = load_track(track)
-    return Track(base.points, name=base.name, lane_width=base.lane_width,
-                 line_width=check_width(width_m), border_width=base.border_width,
-                 source=f"{base.source} (tape {width_m:g} m)")
+    return load_track(track).with_line_width(check_width(width_m))
 
 
 def record_width_set(width_m: float, folder: Path, frames: int = 300, profile=None) -> list[Path]:

@@ -17,8 +17,8 @@ from lib import cache, config
 from lib.config import Profile, get_profile
 from lib.progress import tqdm
 from lib.control.drivers import HumanDriver
-from lib.sim.calib import CameraGeometry
-from lib.sim.camera import StereoCamera
+from lib.sim.calib import CameraGeometry, without_sheen
+from lib.sim.camera import CALIBRATION, StereoCamera
 from lib.sim.spec import MAX_RUN_S, RunSpec
 from lib.sim.track import load_track
 from lib.sim.world import World
@@ -40,6 +40,11 @@ class Undo:
     """Store raw images instead of the recorder's JPEG."""
     person: dict = field(default_factory=dict)
     """Keyword arguments of the person-like driver in place of its fitted values."""
+    sheen: bool = False
+    """The tape without its sheen, painted in the real tape's mean colour as seen
+    (lib.sim.calib.without_sheen)."""
+    tape_width_m: float | None = None
+    """The red tape drawn this wide instead of the track's (calibrated) width, m."""
 
     def tag(self) -> dict:
         """A JSON-able description (a manifest's key)."""
@@ -103,10 +108,15 @@ def record_set(spec: RecordSpec, folder: Path, track: str = "paper",
     :mod:`lib.study.calibration_ablation`); None records the calibrated sets."""
     trk = load_track(track)
     undo = undo or Undo()
+    if undo.tape_width_m is not None:
+        trk = trk.with_line_width(undo.tape_width_m)
     timing = expert_spec("pd" if spec.controller == "pd" else "person")
     if undo.timing:
         timing.update(frame_timing="uniform", latency_dist="fixed")
-    camera = StereoCamera(trk, geometry=undo.geometry) if undo.geometry is not None else None
+    camera = None
+    if undo.geometry is not None or undo.sheen or undo.tape_width_m is not None:
+        camera = StereoCamera(trk, geometry=undo.geometry,
+                              calibration=without_sheen(CALIBRATION) if undo.sheen else None)
     folder.mkdir(parents=True, exist_ok=True)
     bags, total, run = [], 0, 0
     while total < spec.frames:
