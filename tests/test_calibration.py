@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
+from lib.sim.track import load_track
 from lib import config
 from lib.errors import ConfigError
 from lib.study import calibration as C
@@ -85,8 +86,9 @@ def test_fx_is_not_identifiable_for_a_level_camera():
 
 @pytest.fixture(scope="module")
 def synthetic():
-    """The renderer's camera, its tape without the sheen (the geometry fit's own test)."""
-    return C.synthetic_check(n=50, seed=1, sheen=False)
+    """The renderer's camera, its tape without the sheen and 0.048 m wide (the geometry fit's
+    design case; the fitted 0.038 m tape leaves fewer rows wide enough for the width residuals)."""
+    return C.synthetic_check(n=50, seed=1, sheen=False, track=load_track("paper").with_line_width(0.048))
 
 
 @pytest.fixture(scope="module")
@@ -95,9 +97,10 @@ def synthetic_sheen():
     return C.synthetic_check(n=50, seed=1)
 
 
-def test_the_sheen_moves_the_fitted_horizon(synthetic, synthetic_sheen):
-    # the paler far tape images narrower far widths: the fit puts both horizons higher (smaller
-    # rows) than without the sheen, and still within 3 px; the height stays within 3 %
+def test_the_fitted_tape_moves_the_fitted_horizon(synthetic, synthetic_sheen):
+    # the renderer's tape as fitted (0.038 m, paling with distance) images narrower far widths:
+    # the fit puts both horizons higher (smaller rows) than on the 0.048 m tape without sheen,
+    # still within 3 px; the height stays within 3 %
     for lens in ("left", "right"):
         key = f"horizon_row_{lens}"
         assert synthetic_sheen["error"][key] < synthetic["error"][key]

@@ -178,6 +178,7 @@ def test_rendered_red_line_falls_in_the_detector_range(lighting):
     cam = StereoCamera("paper")
     t = cam.track
     rng = config.make_rng(3, "test-lighting")
+    passed = body = 0
     for i, s in enumerate(np.linspace(0.5, t.length - 0.5, 5)):
         light = Lighting.sample(rng) if lighting == "varied" else Lighting.constant()
         x, y, h = t.pose(s, 0.05 * (-1) ** i)
@@ -185,12 +186,15 @@ def test_rendered_red_line_falls_in_the_detector_range(lighting):
         roi = frame[R0:R1]
         (red, tape), hits = reddish(roi), red_mask(roi) > 0
         assert tape.sum() > (1500 if lighting == "constant" else 1000)  # dim lightings: less of it is reddish
-        # the patchy tape: about the real share of its body passes the detector (real left lens
-        # ≈ 0.71 of the core); the varied lighting's tone moves it either way
         share = (hits & tape).sum() / tape.sum()
-        assert (0.55 < share < 0.9) if lighting == "constant" else (0.1 < share < 0.98)
+        assert 0.1 < share < 0.98       # per frame: the sheen pales a view of far tape more
+        passed, body = passed + (hits & tape).sum(), body + tape.sum()
         near = cv2.dilate(red.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
         assert (hits & ~near).sum() < 0.01 * tape.sum()  # nothing but the tape looks like it
+    if lighting == "constant":
+        # the patchy, sheened tape: over the frames about the real share of its body passes the
+        # detector (the real left lens's core: calibration tape.left, 0.71)
+        assert passed / body == pytest.approx(CALIBRATION.look["left"].tape_share_in_window, abs=0.1)
 
 
 def test_lighting_is_seeded_strong_and_switchable(straight):

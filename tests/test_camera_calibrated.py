@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
+from lib.sim.track import load_track
 from lib import config
 from lib.cli import main
 from lib.errors import ConfigError
@@ -62,9 +63,12 @@ def test_a_bad_calibration_file_is_one_config_error(tmp_path):
 
 @pytest.fixture(scope="module")
 def recovered():
-    # the tape's sheen off: it pales the far tape and biases the fit's horizons by ≈ -1.4 px
-    # (test_calibration.test_the_sheen_moves_the_fitted_horizon); the geometry fit is held here
-    return synthetic_check(n=50, seed=1, geometry=KNOWN, sheen=False)
+    # the tape's sheen off: it pales the far tape and biases the fit's horizons up
+    # (test_calibration.test_the_fitted_tape_moves_the_fitted_horizon); the geometry fit is held here
+    # and the tape drawn 0.048 m wide, the fit's design case: the fitted 0.038 m tape leaves fewer
+    # rows wide enough for the width residuals (with both: about -2.2 / -2.6 px)
+    return synthetic_check(n=50, seed=1, geometry=KNOWN, sheen=False,
+                           track=load_track("paper").with_line_width(0.048))
 
 
 def test_synthetic_check_recovers_a_known_geometry(recovered):

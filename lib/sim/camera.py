@@ -30,7 +30,8 @@ real frames, and the glossy floor mirrors their foot (the walls' drawing assumes
 ``render`` fills the rows above the horizon with the plain upper wall, warps only the rows
 below it (``cv2.warpPerspective`` with the inverse homography, ``INTER_LINEAR``, from a texture
 pyramid: far rows read coarser levels so they do not shimmer), draws the walls' low band and
-its mirror image (``cv2.remap``), darkens the far floor a little, adds the floor's reflections
+its mirror image (``cv2.remap``), darkens the far floor a little, mixes the tape with the grey
+it mirrors (its sheen, after the darkening: the fitted grey is what the real tape shows), adds the floor's reflections
 of the room's lights and windows, the bumper, the motion blur of ``speed`` (a vertical box blur
 of the lower rows over ``EXPOSURE_S``) and sensor noise. :func:`jpeg_roundtrip` gives the
 recorder's JPEG artefacts (quality from the calibration); ``render`` does not apply it, since
@@ -268,13 +269,13 @@ class StereoCamera:
                                 flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                                 borderMode=cv2.BORDER_CONSTANT, borderValue=(*assets["wall"], 0))
         cv2.cvtColor(buf[r0:], cv2.COLOR_BGRA2BGR, dst=frame[r0:])
-        if view["sheen"] is not None:   # the glossy tape mirrors the room, more the farther it is
-            apply_sheen(frame, cv2.extractChannel(buf[r0:], 3), r0, view["sheen"], assets["sheen_g"][lens])
         hits = self.wall_hits(x, y, yaw, lens)
         if hits is not None:
             self._walls(frame, *hits, assets, view)
         if fs > r0:
             cv2.subtract(frame[r0:fs], view["far"], dst=frame[r0:fs])
+        if view["sheen"] is not None:   # the glossy tape mirrors the room, more the farther it is
+            apply_sheen(frame, cv2.extractChannel(buf[r0:], 3), r0, view["sheen"], assets["sheen_g"][lens])
         if assets["glare"] is not None:
             self._glare(frame, x, y, yaw, lens, lighting, assets["glare"])
         patch = self._bumper[lens]

@@ -302,8 +302,9 @@ def synthetic_check(n: int = 60, seed: int = 1, boot: int = 0, track: str = "pap
     known parameters (``geometry``, a lib.sim.calib.CameraGeometry; default the renderer's own),
     run them through the real-frame pipeline (224 crop, JPEG q85, features, fit) and compare
     -> {"truth", "fit" (CameraFit as a dict), "error"}. ``sheen=False`` renders the tape without
-    its sheen (lib.sim.sheen), which pales the far tape and so narrows its far widths: the fit's
-    horizons then come out 1-1.5 px higher in the image (docs/DECISIONS.md). Nothing is monkeypatched."""
+    its sheen (lib.sim.sheen). The sheen pales the far tape, and the fitted 0.038 m tape is
+    narrow: both leave fewer far rows for the width residuals, and the fit's horizons come out
+    higher in the image (docs/DECISIONS.md). ``track`` may be a Track. Nothing is monkeypatched."""
     cal = camera.CALIBRATION if sheen else without_sheen(camera.CALIBRATION)
     cam = camera.StereoCamera(track, seed=seed, geometry=geometry, calibration=cal)
     trk = cam.track
@@ -320,7 +321,7 @@ def synthetic_check(n: int = 60, seed: int = 1, boot: int = 0, track: str = "pap
     pairs = stereo_pairs(np.array(stamps), np.array(cams), feats)
     truth = sim_truth(cam.geometry)
     fit = fit_pairs(pairs, baseline=truth["baseline_m"], fx=truth["fx_px"], boot=boot, seed=seed, checks=False)
-    fit.folders = [f"sim:{load_track(track).name}"]
+    fit.folders = [f"sim:{trk.name}"]
     fit.border_horizon = border_horizon(feats, np.array(cams))
     err = {k: float(fit.values[k] - truth[k]) for k in ("height_m", "horizon_row_left", "horizon_row_right")}
     err["tape_width_m"] = float(fit.values["tape_width_m"] - trk.line_width)

@@ -74,10 +74,17 @@ def band_profile(crops) -> list[dict]:
     return out
 
 
-def fit_profile(profile: list[dict], cy: float, fy: float) -> dict:
+K_SCHLICK = 1.0
+"""The Fresnel scale the renderer uses: Schlick's formula as it is (a glossy dielectric's
+reflectance at normal incidence, a few per cent, is absorbed by the tape's own colour). Fitted
+free, the real tape gives 1.01 (left lens) and 0.86 (right); k and g are nearly exchangeable in
+the profiles (a higher k with a darker g fits as well), so k is held and g fitted."""
+
+
+def fit_profile(profile: list[dict], cy: float, fy: float, k: float | None = K_SCHLICK) -> dict:
     """Least squares of :func:`mix` over the bands of ``profile`` with at least :data:`MIN_PX`
     pixels: -> {val, sat, k, g, rms_S, rms_V, bands} (S and V residuals weighted alike, in grey
-    levels)."""
+    levels); ``k`` held at the given value (None: fitted too)."""
     use = [b for b in profile if b["px"] >= MIN_PX and np.isfinite(b["S"])]
     if len(use) < 4:
         raise ConfigError(f"tape sheen: {len(use)} bands with >= {MIN_PX} tape pixels, need 4")
@@ -85,14 +92,21 @@ def fit_profile(profile: list[dict], cy: float, fy: float) -> dict:
     S = np.array([b["S"] for b in use]) / 255.0
     V = np.array([b["V"] for b in use])
 
+    def full(p):
+        return p if k is None else np.r_[p[:2], k, p[2]]
+
     def res(p):
-        v2, s2 = mix(p[0], p[1], p[2] * F, p[3])
+        val, sat, kk, g = full(p)
+        v2, s2 = mix(val, sat, kk * F, g)
         return np.r_[(s2 - S) * 255.0, v2 - V]
-    sol = least_squares(res, [float(V[-1]), float(S[-1]), 0.5, 180.0],
-                        bounds=([0, 0, 0, 0], [255, 1, 4, 255]))
+    x0 = [float(V[-1]), float(S[-1]), 0.5, 180.0] if k is None else [float(V[-1]), float(S[-1]), 180.0]
+    lo = [0, 0, 0, 0] if k is None else [0, 0, 0]
+    hi = [255, 1, 4, 255] if k is None else [255, 1, 255]
+    sol = least_squares(res, x0, bounds=(lo, hi))
     r = sol.fun
     n = len(use)
-    return {"val": float(sol.x[0]), "sat": float(sol.x[1]), "k": float(sol.x[2]), "g": float(sol.x[3]),
+    val, sat, kk, g = full(sol.x)
+    return {"val": float(val), "sat": float(sat), "k": float(kk), "g": float(g),
             "rms_S": float(np.sqrt(np.mean(r[:n] ** 2))), "rms_V": float(np.sqrt(np.mean(r[n:] ** 2))),
             "bands": len(use)}
 
@@ -126,25 +140,30 @@ def fit_lens(folders, lens: str, stride: int = 1, geometry=None) -> dict:
     :func:`real_profile`, in the renderer's geometry) with the profile it was fitted to."""
     prof = real_profile(folders, lens, stride)
     cy, fy = lens_geometry(lens, geometry)
-    return {**fit_profile(prof, cy, fy), "horizon_row": cy, "fy": fy, "profile": prof}
+    free = fit_profile(prof, cy, fy, k=None)
+    return {**fit_profile(prof, cy, fy), "horizon_row": cy, "fy": fy, "profile": prof,
+            "free_k": {key: free[key] for key in ("k", "g", "val", "sat", "rms_S", "rms_V")}}
 
 
-def calibration_section(folders, stride: int = 1, calibration=None, iterations: int = 2) -> dict:
+def calibration_section(folders, stride: int = 1, calibration=None, iterations: int = 4) -> dict:
     """The calibration file's ``tape_sheen`` section: per lens :func:`fit_lens` on ``folders``
     (the two training folders) in the geometry of ``calibration`` (a lib.sim.calib.Calibration,
-    default the file's), the tape's own colour refined through the renderer (:func:`refine`),
-    with the evidence: the real profile and the rendered one."""
+    default the file's) as the start, then fitted through the renderer (:func:`refine`), with the
+    evidence: the real profile, the rendered one and the analytic start."""
     from lib.sim.calib import load_calibration
     cal = calibration or load_calibration()
     out = {}
     for lens in ("left", "right"):
-        fit = refine(fit_lens(folders, lens, stride, cal.geometry), lens, iterations, calibration=cal)
+        start = fit_lens(folders, lens, stride, cal.geometry)
+        fit = refine(start, lens, iterations, calibration=cal)
         out[lens] = {"k": fit["k"], "g": fit["g"], "base_val": fit["val"], "base_sat": 255.0 * fit["sat"],
-                     "rms_S": fit["rms_S"], "rms_V": fit["rms_V"], "horizon_row": fit["horizon_row"],
+                     "analytic": {k: start[k] for k in ("k", "g", "val", "sat", "rms_S", "rms_V")},
+                     "analytic_free_k": start["free_k"],
+                     "rms_rendered": fit["rms_rendered"], "horizon_row": fit["horizon_row"],
                      "fy": fit["fy"], "profile": fit["profile"], "rendered_profile": fit["check"],
                      "evidence": {"folders": [Path(f).name for f in folders], "stride": int(stride),
                                   "method": "lib.study.tape_sheen.fit_lens (Schlick mix with a grey), "
-                                            f"own colour refined through the renderer ({iterations} rounds)"}}
+                                            f"then fitted through the renderer ({iterations} Gauss-Newton rounds, lib.study.tape_sheen.refine)"}}
     return out
 
 
@@ -163,8 +182,9 @@ def sim_crops(n: int = 120, seed: int = 0, lens: str = "left", track: str = "pap
     return crops
 
 
-NEAR_BANDS = 4
-"""The nearest bands, where the sheen is smallest: they set the tape's own colour in :func:`refine`."""
+STEPS = {"sat": 4.0, "val": 4.0, "g": 8.0}
+"""Finite-difference steps of :func:`refine` (S, V, g: 0-255)."""
+LIMITS = {"sat": (0.0, 255.0), "val": (0.0, 255.0), "g": (0.0, 255.0)}
 
 
 def with_sheen(calibration, lens: str, sat: float, val: float, k: float, g: float):
@@ -175,29 +195,64 @@ def with_sheen(calibration, lens: str, sat: float, val: float, k: float, g: floa
     return replace(calibration, look=look, source=f"{calibration.source} (tape sheen candidate)")
 
 
-def refine(fit: dict, lens: str, iterations: int = 2, n: int = 120, seed: int = 0, calibration=None) -> dict:
-    """The tape's own colour of ``fit`` (:func:`fit_lens`) corrected through the renderer: the
-    simulated tape loses saturation on its way to a 224x224 JPEG (texel noise, blur, resampling,
-    chroma subsampling) that the analytic fit cannot know, so ``iterations`` times the frames of
-    :func:`render_check` are compared with the real profile in the :data:`NEAR_BANDS` nearest
-    bands and S is scaled, V shifted by the difference. -> ``fit`` with ``sat``, ``val`` updated
-    and ``check``: the last rendered profile."""
+def profile_residuals(real: list[dict], sim: list[dict], min_px: int = MIN_PX) -> np.ndarray:
+    """S and V of ``sim`` minus ``real`` over the bands where ``real`` has ``min_px`` pixels
+    (a fixed length for one real profile); where ``sim`` has fewer there, its tape counts as
+    S 0 and V as the real one's (the tape lost in the floor)."""
+    out = []
+    for r, s_ in zip(real, sim):
+        if r["px"] >= min_px:
+            out += [s_["S"] - r["S"], s_["V"] - r["V"]] if s_["px"] >= min_px else [-r["S"], 0.0]
+    return np.asarray(out, float)
+
+
+def refine(fit: dict, lens: str, iterations: int = 4, n: int = 120, seed: int = 0, calibration=None,
+           real: list[dict] | None = None) -> dict:
+    """Fit the sheen through the renderer: S, V and g of ``fit`` (:func:`fit_lens`, the
+    analytic start; its k held) are moved by damped Gauss-Newton steps (finite differences of
+    :data:`STEPS`, the same ``seed``'s frames every time) until the simulated tape's profile
+    (:func:`render_check` of ``n`` frames) matches ``real`` (default ``fit["profile"]``) band by
+    band. The analytic fit cannot know what the renderer and the real files' format do to the
+    tape on its way to a 224x224 JPEG (texel noise, blur, resampling, chroma subsampling), nor
+    that the palest far pixels drop out of the tape mask on both sides; measuring both the same
+    way removes both. -> ``fit`` with ``sat`` (0-1), ``val``, ``g`` updated, ``check``:
+    the last rendered profile, ``rms_rendered``: its rms residual (S and V, grey levels)."""
     from lib.sim.calib import load_calibration
     from lib.sim.camera import StereoCamera
     base = calibration or load_calibration()
-    real = fit["profile"][-NEAR_BANDS:]
-    sat, val = 255.0 * fit["sat"], fit["val"]
-    for _ in range(int(iterations) + 1):
-        cal = with_sheen(base, lens, sat, val, fit["k"], fit["g"])
-        sim = render_check(lens, n, seed, camera=StereoCamera("paper", seed=seed, calibration=cal))
-        near = sim[-NEAR_BANDS:]
-        ratio = float(np.mean([r["S"] / max(s["S"], 1.0) for r, s in zip(real, near)]))
-        shift = float(np.mean([r["V"] - s["V"] for r, s in zip(real, near)]))
-        if _ == int(iterations):
-            break
-        sat, val = float(np.clip(sat * ratio, 0, 255)), float(np.clip(val + shift, 0, 255))
-    return {**fit, "sat": sat / 255.0, "val": val, "check": sim, "check_near_S_ratio": ratio,
-            "check_near_V_shift": shift}
+    real = fit["profile"] if real is None else real
+    names = ("sat", "val", "g")
+    k = float(fit["k"])
+    p = np.array([255.0 * fit["sat"], fit["val"], fit["g"]])
+    lo, hi = np.array([LIMITS[n_][0] for n_ in names]), np.array([LIMITS[n_][1] for n_ in names])
+    cam = {}
+
+    def profile(q):
+        cal = with_sheen(base, lens, q[0], q[1], k, q[2])
+        key = tuple(np.round(q, 6))
+        if key not in cam:
+            cam[key] = render_check(lens, n, seed, camera=StereoCamera("paper", seed=seed, calibration=cal))
+        return cam[key]
+
+    def res(q):
+        return profile_residuals(real, profile(q))
+    r = res(p)
+    lam = 1e-2
+    for _ in range(int(iterations)):
+        scale = np.array([STEPS[n_] for n_ in names])
+        J = np.stack([(res(p + d) - r) / d[i] for i, d in enumerate(np.diag(scale))], axis=1)
+        Js = J * scale
+        A = Js.T @ Js
+        step = -np.linalg.solve(A + lam * np.eye(len(names)) * np.trace(A) / len(names), Js.T @ r) * scale
+        q = np.clip(p + step, lo, hi)
+        rq = res(q)
+        if np.sum(rq ** 2) < np.sum(r ** 2):
+            p, r, lam = q, rq, lam / 3
+        else:
+            lam *= 10
+    sim = profile(p)
+    return {**fit, "sat": p[0] / 255.0, "val": float(p[1]), "k": k, "g": float(p[2]), "check": sim,
+            "rms_rendered": float(np.sqrt(np.mean(r ** 2)))}
 
 
 def render_check(lens: str = "left", n: int = 120, seed: int = 0, camera=None) -> list[dict]:
