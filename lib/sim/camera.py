@@ -49,7 +49,7 @@ from lib import config
 from lib.sim.lighting import VARIED, Lighting  # noqa: F401 - re-exported (lib.sim.camera.Lighting)
 from lib.sim.bumper import BUMPER_BGR, BUMPER_THICK, BUMPER_TOP, bumper_colour, bumper_patch  # noqa: F401
 from lib.sim.calib import Calibration, CameraGeometry, lens_gains, load_calibration
-from lib.sim.lighting import GLARE_CLASSES, GLARE_RANGE, glare_sprites, soft_shadows
+from lib.sim.lighting import GLARE_RANGE, draw_glare, glare_sprites, soft_shadows
 from lib.sim.sheen import apply_sheen, row_weights
 from lib.sim.texture import FLOOR_BGR, floor_texture, paint_tape
 from lib.sim.track import load_track
@@ -277,7 +277,7 @@ class StereoCamera:
         if view["sheen"] is not None:   # the glossy tape mirrors the room, more the farther it is
             apply_sheen(frame, cv2.extractChannel(buf[r0:], 3), r0, view["sheen"], assets["sheen_g"][lens])
         if assets["glare"] is not None:
-            self._glare(frame, x, y, yaw, lens, lighting, assets["glare"])
+            draw_glare(frame, self, x, y, yaw, lens, lighting, assets["glare"])
         patch = self._bumper[lens]
         if patch is not None:
             r, c, m = patch
@@ -336,42 +336,6 @@ class StereoCamera:
                           borderValue=(128, 128, 128))
             m = cv2.resize(m, (W, rb - ra), interpolation=cv2.INTER_LINEAR)
             cv2.addWeighted(frame[ra:rb], 1.0, m, 1.0, -128.0, dst=frame[ra:rb])  # m holds 128 + change
-
-    def _glare(self, frame: np.ndarray, x: float, y: float, yaw: float, lens: str, L: Lighting,
-               glare) -> None:
-        """Add the floor's mirror images of the room's lights and windows near the lens (a
-        world-fixed lattice)."""
-        sprites, (I, J) = glare
-        px, py = self.lens_pose(x, y, yaw, lens)
-        sp, (ox, oy) = L.glare_spacing, L.glare_offset
-        ca, sa = math.cos(L.glare_angle), math.sin(L.glare_angle)
-        i = I + round(((px - ox) * ca + (py - oy) * sa) / sp)  # lattice around the lens
-        j = J + round((-(px - ox) * sa + (py - oy) * ca) / sp)
-        rx, ry = ox + sp * (i * ca - j * sa) - px, oy + sp * (i * sa + j * ca) - py
-        d2 = rx * rx + ry * ry
-        keep = (d2 > GLARE_RANGE[0] ** 2) & (d2 < GLARE_RANGE[1] ** 2)
-        rx, ry, dz = rx[keep], ry[keep], -L.ceiling - self.height  # to the light's mirror image
-        f, r, d = self._axes(yaw)
-        z = rx * f[0] + ry * f[1] + dz * f[2]
-        view = self._view[lens]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = self.cx + self.fx * (rx * r[0] + ry * r[1]) / z
-            v = view["cy"] + self.fy * (rx * d[0] + ry * d[1] + dz * d[2]) / z
-        r0 = view["r0"]
-        vis = (z > 1.0) & (u > -60) & (u < W + 60) & (v > r0) & (v < H + 10)
-        if not vis.any():
-            return
-        lo, hi = math.log(GLARE_RANGE[0]), math.log(GLARE_RANGE[1])
-        cls = np.clip(((np.log(z[vis]) - lo) * (GLARE_CLASSES / (hi - lo))).astype(int), 0, GLARE_CLASSES - 1)
-        for uu, vv, kk in zip(np.round(u[vis]).astype(int).tolist(), np.round(v[vis]).astype(int).tolist(),
-                              cls.tolist()):
-            spr, (oyy, oxx) = sprites[kk]
-            rr, c0 = vv - oyy, uu - oxx
-            a0, b0 = max(rr, r0), max(c0, 0)
-            a1, b1 = min(rr + spr.shape[0], H), min(c0 + spr.shape[1], W)
-            if a0 < a1 and b0 < b1:
-                dst = frame[a0:a1, b0:b1]
-                cv2.add(dst, spr[a0 - rr:a1 - rr, b0 - c0:b1 - c0], dst=dst)
 
     def _pyramid(self, assets: dict, lens: str) -> list:
         """The lit texture pyramid of ``lens`` under ``assets``'s lighting (built on first use)."""

@@ -158,3 +158,42 @@ def glare_sprites(L: Lighting, fx: float, height: float) -> list:
         spr = np.clip(L.glare * val, 0, 255).astype(np.uint8)
         out.append((np.repeat(spr[..., None], 3, axis=2), (ry, rx)))
     return out
+
+
+def draw_glare(frame: np.ndarray, cam, x: float, y: float, yaw: float, lens: str, L: "Lighting",
+               glare) -> None:
+    """Add to ``frame`` (H, W, 3) the floor's mirror images of the room's lights and windows near
+    ``lens`` of ``cam`` (a lib.sim.camera.StereoCamera) at rear-axle pose (x, y, yaw): a
+    world-fixed lattice of ``L``'s spacing; ``glare`` = (sprites, lattice indices) of the
+    camera's per-lighting assets."""
+    sprites, (I, J) = glare
+    px, py = cam.lens_pose(x, y, yaw, lens)
+    sp, (ox, oy) = L.glare_spacing, L.glare_offset
+    ca, sa = math.cos(L.glare_angle), math.sin(L.glare_angle)
+    i = I + round(((px - ox) * ca + (py - oy) * sa) / sp)  # lattice around the lens
+    j = J + round((-(px - ox) * sa + (py - oy) * ca) / sp)
+    rx, ry = ox + sp * (i * ca - j * sa) - px, oy + sp * (i * sa + j * ca) - py
+    d2 = rx * rx + ry * ry
+    keep = (d2 > GLARE_RANGE[0] ** 2) & (d2 < GLARE_RANGE[1] ** 2)
+    rx, ry, dz = rx[keep], ry[keep], -L.ceiling - cam.height  # to the light's mirror image
+    f, r, d = cam._axes(yaw)
+    z = rx * f[0] + ry * f[1] + dz * f[2]
+    view = cam._view[lens]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = cam.cx + cam.fx * (rx * r[0] + ry * r[1]) / z
+        v = view["cy"] + cam.fy * (rx * d[0] + ry * d[1] + dz * d[2]) / z
+    r0 = view["r0"]
+    vis = (z > 1.0) & (u > -60) & (u < frame.shape[1] + 60) & (v > r0) & (v < frame.shape[0] + 10)
+    if not vis.any():
+        return
+    lo, hi = math.log(GLARE_RANGE[0]), math.log(GLARE_RANGE[1])
+    cls = np.clip(((np.log(z[vis]) - lo) * (GLARE_CLASSES / (hi - lo))).astype(int), 0, GLARE_CLASSES - 1)
+    for uu, vv, kk in zip(np.round(u[vis]).astype(int).tolist(), np.round(v[vis]).astype(int).tolist(),
+                          cls.tolist()):
+        spr, (oyy, oxx) = sprites[kk]
+        rr, c0 = vv - oyy, uu - oxx
+        a0, b0 = max(rr, r0), max(c0, 0)
+        a1, b1 = min(rr + spr.shape[0], frame.shape[0]), min(c0 + spr.shape[1], frame.shape[1])
+        if a0 < a1 and b0 < b1:
+            dst = frame[a0:a1, b0:b1]
+            cv2.add(dst, spr[a0 - rr:a1 - rr, b0 - c0:b1 - c0], dst=dst)

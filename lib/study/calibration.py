@@ -50,8 +50,8 @@ from lib.io import atomic_write
 from lib.sim import camera
 from lib.sim.calib import SCHEMA, geometry_from, parse_calibration, without_sheen
 from lib.sim.track import load_track
-from lib.study.calibration_features import (JPEG_QUALITY, MIN_WIDTH_PX, border_vanishing_rows, frame_features,
-                                            stereo_pairs, to_crop)
+from lib.study.calibration_features import (JPEG_QUALITY, MIN_WIDTH_PX, border_vanishing_rows,
+                                            check_fit_folder, frame_features, stereo_pairs, to_crop)
 from lib.study import tape_sheen
 from lib.study.realstats import calibration_sections, folder_latency, folder_stats
 
@@ -220,15 +220,6 @@ def border_horizon(feats: list, cameras: np.ndarray) -> dict:
         out[lens] = {"median": float(np.median(vp)) if len(vp) else None,
                      "iqr": np.percentile(vp, [25, 75]).tolist() if len(vp) else None, "n": int(len(vp))}
     return out
-
-
-def check_fit_folder(folder: Path) -> None:
-    """ConfigError if ``folder`` is the real test folder or the October folder (scoring only)."""
-    text = Path(folder).as_posix().rstrip("/")
-    for held in (config.REAL_TEST_DIR, config.REAL_CROSSDAY_DIR):
-        if text.endswith(held):
-            raise ConfigError(f"{folder}: a scoring folder; calibrate on the training folders only "
-                              f"({', '.join(config.REAL_TRAIN_DIRS)})")
 
 
 def folder_features(folder, stride: int = 1, max_frames: int = 0) -> tuple:

@@ -24,10 +24,13 @@ Per frame (:func:`frame_features`):
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 
 from lib import config
+from lib.errors import ConfigError
 
 S = config.REAL_SIZE
 """Side of the real crop, px."""
@@ -245,3 +248,12 @@ def border_vanishing_rows(feats: list, max_rms: float = 2.0, min_inliers: int = 
             if brms < max_rms and n >= min_inliers and abs(bb - b) > 0.2:
                 out.append((ba - a) / (b - bb))
     return np.array(out, float)
+
+
+def check_fit_folder(folder: Path) -> None:
+    """ConfigError if ``folder`` is the real test folder or the October folder (scoring only)."""
+    text = Path(folder).as_posix().rstrip("/")
+    for held in (config.REAL_TEST_DIR, config.REAL_CROSSDAY_DIR):
+        if text.endswith(held):
+            raise ConfigError(f"{folder}: a scoring folder; calibrate on the training folders only "
+                              f"({', '.join(config.REAL_TRAIN_DIRS)})")

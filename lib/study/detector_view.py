@@ -16,11 +16,11 @@ through the real crop and squash, :func:`lib.data.dataset.to_real_format`, first
   of the second difference over consecutive frames at most 60 ms apart (the timing study's
   statistic);
 - the tape's drawn width (:func:`record_width_set`): a PD set recorded as ``pd_train`` (real
-  timing, both lenses, JPEG) on the paper track with the tape drawn at another width, the one
-  calibration value the real frames left open (docs/DECISIONS.md, "Tape width vs baseline
-  conflict": the stereo fit implies 0.032 m, the track file says 0.048 m).
+  timing, both lenses, JPEG) on the paper track with the tape drawn at another width (the track
+  draws the width refitted in the renderer's geometry, 0.038 m; the stereo fit's own 0.032 m
+  belongs to its horizons: docs/DECISIONS.md, "The tape's sheen and its width").
 
-``python -m lib.study.detector_view [--widths 0.032 0.04 0.048] [--frames 300] [--export]``
+``python -m lib.study.detector_view [--widths 0.032 0.038 0.048] [--frames 300] [--export]``
 prints one JSON row per group and writes ``docs/studies/detector_view.json``. Fitted on the two
 training folders only; nothing here changes the recorded sets or the renderer.
 """
@@ -315,8 +315,8 @@ def load_export(path: Path = EXPORT_PATH) -> dict:
 def main(argv=None) -> int:
     """The study's command line: one JSON line per row."""
     p = argparse.ArgumentParser(prog="python -m lib.study.detector_view", description=__doc__.split("\n")[0])
-    p.add_argument("--widths", type=float, nargs="*", default=[0.032, 0.04, 0.048], metavar="M",
-                   help="tape widths of the recorded PD sets, m (default 0.032 0.04 0.048; none: no such row)")
+    p.add_argument("--widths", type=float, nargs="*", default=[0.032, 0.038, 0.048], metavar="M",
+                   help="tape widths of the recorded PD sets, m (default 0.032 0.038 0.048; none: no such row)")
     p.add_argument("--frames", type=int, default=300, help="frames per tape-width set (default 300)")
     p.add_argument("--lens", choices=("left", "right"), default="left", help="lens (default left)")
     p.add_argument("--profile", default=None, help="profile (default: RACECAR_PROFILE)")

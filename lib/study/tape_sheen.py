@@ -33,7 +33,7 @@ from scipy.optimize import least_squares
 from lib import config
 from lib.errors import ConfigError
 from lib.sim.sheen import fresnel
-from lib.study.calibration_features import row640, tape_component, to_crop
+from lib.study.calibration_features import check_fit_folder, row640, tape_component, to_crop
 
 BANDS = tuple((a, a + 16) for a in range(48, 224, 16))
 """Bands of 224x224 crop rows (far to near) whose tape S and V are fitted; rows above 48 hold
@@ -113,7 +113,6 @@ def fit_profile(profile: list[dict], cy: float, fy: float, k: float | None = K_S
 
 def check_training(folder: Path) -> Path:
     """``folder`` if it is not a scoring folder (ConfigError naming it otherwise)."""
-    from lib.study.calibration import check_fit_folder
     check_fit_folder(folder)
     return Path(folder)
 
