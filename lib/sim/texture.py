@@ -79,7 +79,8 @@ TEXTURE_BYTES_PER_PX = 34
 (the lit texture pyramids of the last two lightings, each lens its own with its tape colours and
 white balance, the right lens's for the newest lighting only, and a shadow map; tracemalloc on
 the paper track: 32.8 B/px, 27.4 before the per-lens textures; first measured on 5 and 10 m
-circles)."""
+circles). With the tape's coverage as the pyramids' fourth channel (lib.sim.camera), rendering
+both lenses under three lightings peaks at 30.2 B/px."""
 TEXTURE_BUDGET_BYTES = 512 * 2**20
 """Most memory one track's floor texture and camera may take (:func:`texture_bytes`), bytes:
 512 MiB ≈ 17.9 Mpx, e.g. a 21 m square of floor (the paper track's is 3.3 Mpx, ≈ 100 MB)."""
