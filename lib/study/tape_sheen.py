@@ -12,10 +12,11 @@ grey room. With Schlick's approximation the mirrored share seen at image row v i
 
 (a the ray's angle below the horizon, cy the lens's horizon row, fy the focal length), and a tape
 pixel of colour c shows ``(1 - R) c + R g`` for a grey ``g`` (the room's mirrored brightness).
-:func:`fit_lens` fits the tape's own colour (V, S), ``k`` and ``g`` per lens to the real tape's
-median S and V per band of crop rows (:func:`band_profile`, both training folders; the test and
-October folders are for scoring and are refused); :func:`render_check` renders the simulator's
-frames with the fitted values through the real files' format and measures them the same way.
+:func:`fit_lens` fits the tape's own colour (V, S) and ``g`` per lens (``k`` held) to the real
+tape's median S and V per band of crop rows (:func:`band_profile`, both training folders; the
+test and October folders are for scoring and are refused); :func:`render_check` renders the
+simulator's frames through the real files' format and measures them the same way, and
+:func:`refine` fits through the renderer.
 The calibration file keeps the result under ``tape_sheen`` (:func:`calibration_section`) and the
 renderer (:mod:`lib.sim.camera`) mixes every tape pixel with ``g`` by ``R(v)``.
 
@@ -31,7 +32,10 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from lib import config
+from lib.data.real import read_real_folder
 from lib.errors import ConfigError
+from lib.sim.calib import load_calibration
+from lib.sim.camera import StereoCamera
 from lib.sim.sheen import fresnel
 from lib.study.calibration_features import check_fit_folder, row640, tape_component, to_crop
 
@@ -40,8 +44,6 @@ BANDS = tuple((a, a + 16) for a in range(48, 224, 16))
 too few tape pixels on the real frames."""
 MIN_PX = 200
 """A band enters the fit only with at least this many tape pixels over the frames."""
-PARAMS = ("val", "sat", "k", "g")
-"""The fitted values: the tape's own V (0-255) and S (0-1), the Fresnel scale k, the grey g."""
 
 
 def mix(val, sat, r, g):
@@ -119,7 +121,6 @@ def check_training(folder: Path) -> Path:
 
 def real_profile(folders, lens: str, stride: int = 1) -> list[dict]:
     """:func:`band_profile` of every ``stride``-th ``lens`` frame of the real ``folders`` pooled."""
-    from lib.data.real import read_real_folder
     crops = []
     for f in folders:
         log = read_real_folder(check_training(Path(f)), lens)
@@ -129,7 +130,6 @@ def real_profile(folders, lens: str, stride: int = 1) -> list[dict]:
 
 def lens_geometry(lens: str, geometry=None) -> tuple[float, float]:
     """(horizon row, fy) of ``lens`` in the renderer's geometry (default the calibration's)."""
-    from lib.sim.calib import load_calibration
     g = geometry or load_calibration().geometry
     return float(g.horizon_row(lens)), float(g.fy)
 
@@ -149,7 +149,6 @@ def calibration_section(folders, stride: int = 1, calibration=None, iterations: 
     (the two training folders) in the geometry of ``calibration`` (a lib.sim.calib.Calibration,
     default the file's) as the start, then fitted through the renderer (:func:`refine`), with the
     evidence: the real profile, the rendered one and the analytic start."""
-    from lib.sim.calib import load_calibration
     cal = calibration or load_calibration()
     out = {}
     for lens in ("left", "right"):
@@ -170,7 +169,6 @@ def sim_crops(n: int = 120, seed: int = 0, lens: str = "left", track: str = "pap
     """``n`` simulated ``lens`` frames of a car near the line at random places of ``track``
     (lateral offset sd 6 cm, heading sd 0.04 rad), each through the real files' format
     (:func:`lib.study.calibration_features.to_crop`: crop, squash, JPEG)."""
-    from lib.sim.camera import StereoCamera
     cam = camera or StereoCamera(track, seed=seed)
     trk = cam.track
     rng = config.make_rng(seed, "tape-sheen-check")
@@ -216,8 +214,6 @@ def refine(fit: dict, lens: str, iterations: int = 4, n: int = 120, seed: int = 
     that the palest far pixels drop out of the tape mask on both sides; measuring both the same
     way removes both. -> ``fit`` with ``sat`` (0-1), ``val``, ``g`` updated, ``check``:
     the last rendered profile, ``rms_rendered``: its rms residual (S and V, grey levels)."""
-    from lib.sim.calib import load_calibration
-    from lib.sim.camera import StereoCamera
     base = calibration or load_calibration()
     real = fit["profile"] if real is None else real
     names = ("sat", "val", "g")
