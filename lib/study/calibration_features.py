@@ -257,3 +257,13 @@ def check_fit_folder(folder: Path) -> None:
         if text.endswith(held):
             raise ConfigError(f"{folder}: a scoring folder; calibrate on the training folders only "
                               f"({', '.join(config.REAL_TRAIN_DIRS)})")
+
+
+def band_pixels(crops, bands):
+    """The red tape of each 224x224 crop band by band: for every crop with a tape component
+    (:func:`tape_component`), a list of (band, mask (rows, 224) bool, HSV rows) per band of
+    ``bands`` ((first, stop) crop rows)."""
+    for img in crops:
+        comp, hsv = tape_component(img)
+        if comp is not None:
+            yield [(b, comp[b[0]:b[1]] > 0, hsv[b[0]:b[1]]) for b in bands]

@@ -49,7 +49,7 @@ from lib.io import atomic_write
 from lib.progress import tqdm
 from lib.sim.track import MAX_WIDTH, Track, load_track  # noqa: F401 - Track: width_track's type
 from lib.study.calibration_ablation import recorded_rows
-from lib.study.calibration_features import tape_component
+from lib.study.calibration_features import band_pixels
 from lib.study.realstats import in_tape_window, unwrap_hue
 from lib.study.recording import RECORDING_CODE, data_version, ensure_datasets, record_set, record_specs
 
@@ -171,13 +171,9 @@ def band_stats(crops) -> list[dict]:
     per frame, the share of them inside the authors' HSV window, their median hue (unwrapped),
     S and V, and the component's median width per row, crop px."""
     acc = {b: {"px": 0, "inside": 0, "hsv": [], "width": []} for b in BANDS}
-    for img in crops:
-        comp, hsv = tape_component(img)
-        if comp is None:
-            continue
-        for b in BANDS:
-            m = comp[b[0]:b[1]] > 0
-            px = hsv[b[0]:b[1]][m]
+    for bands in band_pixels(crops, BANDS):
+        for b, m, hsv in bands:
+            px = hsv[m]
             a = acc[b]
             a["px"] += len(px)
             a["inside"] += int(in_tape_window(px).sum())

@@ -37,7 +37,7 @@ from lib.errors import ConfigError
 from lib.sim.calib import load_calibration
 from lib.sim.camera import StereoCamera
 from lib.sim.sheen import fresnel
-from lib.study.calibration_features import check_fit_folder, row640, tape_component, to_crop
+from lib.study.calibration_features import band_pixels, check_fit_folder, row640, to_crop
 
 BANDS = tuple((a, a + 16) for a in range(48, 224, 16))
 """Bands of 224x224 crop rows (far to near) whose tape S and V are fitted; rows above 48 hold
@@ -59,14 +59,10 @@ def band_profile(crops) -> list[dict]:
     the 640x360 row of its centre, the tape component's pixels
     (:func:`lib.study.calibration_features.tape_component`) and the medians of their S and V."""
     acc = {b: [] for b in BANDS}
-    for img in crops:
-        comp, hsv = tape_component(img)
-        if comp is None:
-            continue
-        for b in BANDS:
-            m = comp[b[0]:b[1]] > 0
+    for bands in band_pixels(crops, BANDS):
+        for b, m, hsv in bands:
             if m.any():
-                acc[b].append(hsv[b[0]:b[1]][m][:, 1:].astype(np.float32))
+                acc[b].append(hsv[m][:, 1:].astype(np.float32))
     out = []
     for b in BANDS:
         px = np.concatenate(acc[b]) if acc[b] else np.zeros((0, 2), np.float32)
