@@ -109,17 +109,12 @@ def fit_profile(profile: list[dict], cy: float, fy: float, k: float | None = K_S
             "bands": len(use)}
 
 
-def check_training(folder: Path) -> Path:
-    """``folder`` if it is not a scoring folder (ConfigError naming it otherwise)."""
-    check_fit_folder(folder)
-    return Path(folder)
-
-
 def real_profile(folders, lens: str, stride: int = 1) -> list[dict]:
     """:func:`band_profile` of every ``stride``-th ``lens`` frame of the real ``folders`` pooled."""
     crops = []
     for f in folders:
-        log = read_real_folder(check_training(Path(f)), lens)
+        check_fit_folder(f)            # the test and October folders are for scoring only
+        log = read_real_folder(Path(f), lens)
         crops.extend(log.images[::max(1, int(stride))])
     return band_profile(crops)
 
