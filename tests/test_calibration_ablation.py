@@ -2,6 +2,7 @@
 its exported file and its command line; and the recipe study's exported tables."""
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -168,6 +169,29 @@ def test_recipe_tables_and_export(tmp_path, monkeypatch):
     with pytest.raises(DataError, match="malformed"):
         (tmp_path / "bad.json").write_text(json.dumps({"trained": [], "scored": []}))
         recipe_study.recorded_study(tmp_path / "bad.json")
+    # a later study of another model adds its rows; a rerun lever replaces only its own row
+    other = recipe_study.study_dir("cnn")
+    other.mkdir(parents=True)
+    (other / "study.json").write_text(json.dumps([{"model": "cnn", "lever": "baseline", "val_mse": 5e-3}]))
+    (folder / "study.json").write_text(json.dumps([row("cosine", 2.7e-3)]))
+    doc = recipe_study.recorded_study(recipe_study.export(tmp_path / "r.json"))
+    got = {(r["model"], r["lever"]): r["val_mse"] for r in recipe_study.study_table(doc)}
+    assert got == {("cnn_lstm", "baseline"): 3e-3, ("cnn_lstm", "cosine"): 2.7e-3, ("cnn", "baseline"): 5e-3}
+    assert len(recipe_study.scored_table(doc)) == 1
+
+
+def test_recipe_variants_combine_their_parts():
+    prof, cfg, levers, warm = recipe_study.variant_changes("cnn_node", "zscore_stacked_66x200")
+    assert (prof, levers, warm) == ({}, {"label_zscore": True}, None)
+    assert cfg == recipe_study.CFG_VARIANTS["cnn_node"]["stacked_66x200"]
+    prof, cfg, levers, warm = recipe_study.variant_changes("cnn_lstm", "zscore_epochs_x2")
+    base = config.get_profile("default")
+    changed = dataclasses.replace(base, **prof)
+    assert changed.label_zscore and changed.seq_epochs == 2 * base.seq_epochs
+    assert changed.cnn_epochs == 2 * base.cnn_epochs
+    assert recipe_study.variant_changes("cnn_lstm", "sim_pretrain")[3] == "cnn_lstm_sim"
+    with pytest.raises(ConfigError, match="unknown variant 'zscore_input_96' for cnn_lstm"):
+        recipe_study.variant_changes("cnn_lstm", "zscore_input_96")
 
 
 def test_recipe_study_cli_errors_are_one_line(capsys, monkeypatch, tmp_path):

@@ -12,7 +12,7 @@ from helpers import make_log
 from lib import config
 from lib.data.dataset import TorchFrames, build_frameset
 from lib.data.photometric import Photometric
-from lib.errors import ConfigError
+from lib.errors import ConfigError, DataError
 from lib.learning import levers
 from lib.models.checkpoint import safe_load
 
@@ -161,9 +161,14 @@ def test_seed_rows_mean_and_spread(tmp_path, monkeypatch):
         (key, seed)) or SimpleNamespace(history=[{"seconds": 10.0}]))
     scores = {0: 1e-3, 1: 2e-3, 2: 3e-3}
 
+    true = np.array([0.0, 0.1, -0.1, 0.2])
+    errors = {0: np.array([0.1, -0.1, 0.0, 0.05]), 1: np.array([-0.1, 0.1, 0.0, 0.05]),
+              2: np.array([0.0, 0.0, 0.3, 0.05])}
+
     def fake_eval(path, data, key, camera, cap):
         seed = int(path.stem.split("seed")[-1]) if "seed" in path.stem else 0
-        return {"mse": scores[seed] * (2 if key == "crossday" else 1), "within_5deg": 90.0}
+        return {"mse": scores[seed] * (2 if key == "crossday" else 1), "within_5deg": 90.0,
+                "pred": true + errors[seed], "true": true}
 
     monkeypatch.setattr(protocol, "evaluate_cached", fake_eval)
     rows = protocol.seed_rows({"CNN-LSTM": "cnn_lstm_real"}, tmp_path, p, seeds=(0, 1, 2))
@@ -171,6 +176,15 @@ def test_seed_rows_mean_and_spread(tmp_path, monkeypatch):
     r = rows[0]
     assert r["mse_rad2 (mean)"] == pytest.approx(2e-3) and r["mse_rad2 (std)"] == pytest.approx(1e-3)
     assert r["october/test (mean)"] == pytest.approx(2.0) and r["train_s (all seeds)"] == 30.0
+    # the ensemble averages the seeds' predictions: errors 0, 0, 0.1, 0.05 rad
+    assert r["mse_rad2 (seed ensemble)"] == pytest.approx((0.1 ** 2 + 0.05 ** 2) / 4)
+    assert r["within_5deg_% (seed ensemble)"] == pytest.approx(75.0)
+    true_short = true[:3]
+    monkeypatch.setattr(protocol, "evaluate_cached", lambda path, data, key, camera, cap: {
+        **fake_eval(path, data, key, camera, cap),
+        **({"true": true_short, "pred": true_short} if "seed2" in path.stem else {})})
+    with pytest.raises(DataError, match="seed2.pt: its test samples differ from seed 0's"):
+        protocol.seed_rows({"CNN-LSTM": "cnn_lstm_real"}, tmp_path, p, seeds=(0, 1, 2))
 
 
 def test_zscored_labels_fold_back_into_label_units(tmp_path):

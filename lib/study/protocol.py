@@ -15,7 +15,7 @@ import numpy as np
 from lib import cache, config
 from lib.data.dataset import build_frameset, check_separate
 from lib.data.sources import load_logs
-from lib.errors import CheckpointError
+from lib.errors import CheckpointError, DataError
 from lib.io import file_digest
 from lib.learning.evaluate import (checkpoint_frameset, constant_baseline, metrics, predict,
                                    previous_label_baseline, sample_labels)
@@ -156,13 +156,16 @@ def seed_rows(keys: dict, root: Path, profile: config.Profile, seeds=(0, 1, 2),
     seed is the main checkpoint; others go beside it as ``<key>-seed<k>.pt``) and scored on
     the test folder (both lenses) and the October folder (left lens). A row gives the mean,
     the sample standard deviation and the min-max of the test MSE, the mean within-5-degree
-    share, the October/test ratio and the training seconds summed over the seeds.
+    share, the October/test ratio and the training seconds summed over the seeds; and the
+    seeds as an ensemble (the mean of their predictions, each test sample): its test MSE and
+    within-5-degree share say how much of a single model's error is the seed's variance (a
+    different predictor from the paper's single model, reported beside the rows, not as one).
     """
     paths = real_paths(root)
     cap = profile.real_max_frames
     rows = []
     for name, key in keys.items():
-        mse, within, other, secs = [], [], [], 0.0
+        mse, within, other, secs, preds, true = [], [], [], 0.0, [], None
         for seed in seeds:
             res = zoo.ensure(key, profile, root, progress, seed=seed)
             secs += sum(h["seconds"] for h in res.history)
@@ -170,13 +173,20 @@ def seed_rows(keys: dict, root: Path, profile: config.Profile, seeds=(0, 1, 2),
             t = evaluate_cached(path, [paths["test"]], "test-both", "both", cap)
             o = evaluate_cached(path, [paths["crossday"]], "crossday", "left", cap)
             mse.append(t["mse"]), within.append(t["within_5deg"]), other.append(o["mse"])
+            if true is not None and not np.array_equal(true, t["true"]):
+                raise DataError(f"{path}: its test samples differ from seed {seeds[0]}'s")
+            true = t["true"]
+            preds.append(t["pred"])
         a = np.asarray(mse)
+        ens = metrics(np.mean(preds, axis=0), true)
         rows.append({"model": name, "data": "test, both lenses", "seeds": len(seeds),
                      "mse_rad2 (mean)": float(a.mean()),
                      "mse_rad2 (std)": float(a.std(ddof=1)) if len(a) > 1 else 0.0,
                      "mse_rad2 (min-max)": f"{a.min():.3e}-{a.max():.3e}",
                      "within_5deg_% (mean)": float(np.mean(within)),
                      "october/test (mean)": float(np.mean(np.asarray(other) / a)),
+                     "mse_rad2 (seed ensemble)": float(ens["mse"]),
+                     "within_5deg_% (seed ensemble)": float(ens["within_5deg"]),
                      "train_s (all seeds)": secs})
     return rows
 

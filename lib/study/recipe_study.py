@@ -40,13 +40,23 @@ VARIANTS = {
     "early_stop": {"patience": 2},
     "cosine_photometric": {"lr_schedule": "cosine", "seq_augment": True,
                            "jitter": (10.0, 0.2, 0.1)},
+    "zscore_epochs_x2": {"label_zscore": True, "seq_epochs": 14, "cnn_epochs": 8},
+    "zscore_cosine_epochs_x2": {"label_zscore": True, "lr_schedule": "cosine", "seq_epochs": 14,
+                                "cnn_epochs": 8},
 }
-"""Profile changes of each variant (beside the default profile and val_split="time")."""
+"""Profile changes of each variant (beside the default profile and val_split="time"). The
+``*_epochs_x2`` variants train twice the default profile's epochs (7 -> 14 for the sequence
+models, 4 -> 8 x3 brightness draws for the CNN) on z-scored labels: does the recipe that won
+keep improving with more steps?"""
 CFG_VARIANTS = {
     "cnn_node": {"stacked_66x200": {"input_hw": list(config.PILOTNET_HW)}},
     "cnn": {"input_96": {"input_hw": [96, 96]}},
 }
 """Input-resolution variants per model (model_cfg changes)."""
+COMBOS = {"cnn_node": {"zscore_stacked_66x200": ("zscore_labels", "stacked_66x200")},
+          "cnn": {"zscore_input_96": ("zscore_labels", "input_96")}}
+"""Variants made of two others per model (both sets of changes at once): do two levers that
+each won on their own add up?"""
 FIT_VARIANTS = {"zscore_labels": {"label_zscore": True}}
 """fit() levers per variant, for every model: the output layer trained on z-scored labels."""
 WARM_VARIANTS = {"cnn_lstm": {"sim_pretrain": "cnn_lstm_sim"},
@@ -66,19 +76,33 @@ def study_dir(model: str) -> Path:
 def variant_profile(name: str, base: config.Profile) -> config.Profile:
     """``base`` with the variant's levers and the split by time. The study's baseline is the
     paper's loss on radians (``label_zscore=False``): z-scored labels are one of its levers."""
-    changes = {k: v for k, v in VARIANTS.get(name, {}).items()}
-    return dataclasses.replace(base, val_split="time", label_zscore=False, **changes)
+    return dataclasses.replace(base, **{"val_split": "time", "label_zscore": False,
+                                        **VARIANTS.get(name, {})})
+
+
+def variant_changes(model: str, name: str) -> tuple[dict, dict, dict, str | None]:
+    """What variant ``name`` of ``model`` changes: (profile fields, model_cfg entries, fit()
+    levers, warm-start zoo key or None); a :data:`COMBOS` name unites its parts' changes.
+    ConfigError for a name that is no variant of ``model``."""
+    profile, cfg, levers, warm = {}, {}, {}, None
+    for part in COMBOS.get(model, {}).get(name, (name,)):
+        tables = (VARIANTS, CFG_VARIANTS.get(model, {}), FIT_VARIANTS, WARM_VARIANTS.get(model, {}))
+        if not any(part in t for t in tables):
+            raise ConfigError(f"unknown variant {name!r} for {model}")
+        profile.update(VARIANTS.get(part, {}))
+        cfg.update(CFG_VARIANTS.get(model, {}).get(part, {}))
+        levers.update(FIT_VARIANTS.get(part, {}))
+        warm = WARM_VARIANTS.get(model, {}).get(part, warm)
+    return profile, cfg, levers, warm
 
 
 def run_variant(model: str, name: str, real_root: Path, base: config.Profile,
                 threads: int = 2) -> dict:
     """Train one variant (resumable) and return its study row."""
-    warm = WARM_VARIANTS.get(model, {}).get(name)
-    if (name not in VARIANTS and name not in CFG_VARIANTS.get(model, {}) and warm is None
-            and name not in FIT_VARIANTS):
-        raise ConfigError(f"unknown variant {name!r} for {model}")
-    profile = dataclasses.replace(variant_profile(name, base), threads=threads)
-    cfg = {**MODEL_CFG[model], **CFG_VARIANTS.get(model, {}).get(name, {})}
+    changes, cfg_changes, levers, warm = variant_changes(model, name)
+    profile = dataclasses.replace(base, **{"val_split": "time", "label_zscore": False, **changes,
+                                           "threads": threads})
+    cfg = {**MODEL_CFG[model], **cfg_changes}
     data = [Path(real_root) / d for d in config.REAL_TRAIN_DIRS]
     out = study_dir(model) / f"{name}.pt"
     start = None
@@ -88,17 +112,15 @@ def run_variant(model: str, name: str, real_root: Path, base: config.Profile,
         start = zoo.ensure(warm, base, progress=False).checkpoint
     t0, c0 = time.perf_counter(), time.process_time()
     res = fit(model, cfg, data, profile, out, progress=False, warm_start=start,
-              **FIT_VARIANTS.get(name, {}))
+              **levers)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     return {"model": model, "lever": name, "val_mse": res.best_val_loss,
             "val_within_5deg": res.val_metrics.get("within_5deg"), "best_epoch": res.best_epoch,
             "epochs": len(res.history),
             "train_s (history)": sum(h["seconds"] for h in res.history),
             "wall_s (this call)": wall, "cpu_s (this call)": cpu,
-            "checkpoint": res.checkpoint.name, "changes": {**VARIANTS.get(name, {}),
-                                                             **CFG_VARIANTS.get(model, {}).get(name, {}),
-                                                             **FIT_VARIANTS.get(name, {}),
-                                                             **({"warm_start": warm} if warm else {})}}
+            "checkpoint": res.checkpoint.name,
+            "changes": {**changes, **cfg_changes, **levers, **({"warm_start": warm} if warm else {})}}
 
 
 def score(model: str, name: str, real_root: Path, base: config.Profile) -> dict:
@@ -126,10 +148,16 @@ TABLE_COLUMNS = ("model", "lever", "val_mse", "val_within_5deg", "best_epoch", "
 thread, two runs sharing the machine's two cores; and ``vs_baseline_%``)."""
 
 
-def collected_rows(models=tuple(MODEL_CFG)) -> dict:
+def collected_rows(models=tuple(MODEL_CFG), previous: dict | None = None) -> dict:
     """The latest training row per (model, lever) and the latest score row per (model, lever)
-    of ``runs/study/<model>/study.json``: {"trained": [...], "scored": [...]}."""
+    of ``runs/study/<model>/study.json``: {"trained": [...], "scored": [...]}. ``previous`` (an
+    exported study) supplies the rows this machine has not run; a local row of the same
+    (model, lever) replaces its row."""
     trained, scored = {}, {}
+    for row in (previous or {}).get("trained", []):
+        trained[(row["model"], row["lever"])] = row
+    for row in (previous or {}).get("scored", []):
+        scored[(row["model"], row["lever"])] = row
     for model in models:
         path = study_dir(model) / "study.json"
         for row in (json.loads(path.read_text()) if path.is_file() else []):
@@ -138,8 +166,12 @@ def collected_rows(models=tuple(MODEL_CFG)) -> dict:
 
 
 def export(path: Path = EXPORT_PATH, models=tuple(MODEL_CFG), profile: str = "default") -> Path:
-    """Write :func:`collected_rows` with how they were made to ``path`` (DataError when none)."""
-    rows = collected_rows(models)
+    """Write :func:`collected_rows` with how they were made to ``path`` (DataError when none).
+    The rows already exported at ``path`` are kept where this machine has no newer one, so a
+    study run on part of the models adds to the recorded study instead of replacing it."""
+    path = Path(path)
+    previous = recorded_study(path) if path.is_file() else None
+    rows = collected_rows(models, previous)
     if not rows["trained"]:
         raise DataError(f"{study_dir('*')}: no study rows to export; run the study first")
     doc = {"study": "training recipe (lib.study.recipe_study)", "profile": profile,
@@ -224,4 +256,4 @@ if __name__ == "__main__":
     sys.exit(_cli())
 
 __all__ = ["EXPORT_PATH", "collected_rows", "export", "recorded_study", "scored_table", "study_table",
-           "CFG_VARIANTS", "FIT_VARIANTS", "VARIANTS", "WARM_VARIANTS", "run_variant", "score", "variant_profile"]
+           "CFG_VARIANTS", "COMBOS", "FIT_VARIANTS", "VARIANTS", "WARM_VARIANTS", "run_variant", "score", "variant_changes", "variant_profile"]
