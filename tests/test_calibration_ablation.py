@@ -190,8 +190,8 @@ def test_recipe_variants_combine_their_parts():
     assert changed.label_zscore and changed.seq_epochs == 2 * base.seq_epochs
     assert changed.cnn_epochs == 2 * base.cnn_epochs
     assert recipe_study.variant_changes("cnn_lstm", "sim_pretrain")[3] == "cnn_lstm_sim"
-    with pytest.raises(ConfigError, match="unknown variant 'zscore_input_96' for cnn_lstm"):
-        recipe_study.variant_changes("cnn_lstm", "zscore_input_96")
+    with pytest.raises(ConfigError, match="unknown variant 'zscore_stacked_66x200' for cnn_lstm"):
+        recipe_study.variant_changes("cnn_lstm", "zscore_stacked_66x200")
 
 
 def test_recipe_study_cli_errors_are_one_line(capsys, monkeypatch, tmp_path):

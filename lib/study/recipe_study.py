@@ -40,6 +40,8 @@ VARIANTS = {
     "early_stop": {"patience": 2},
     "cosine_photometric": {"lr_schedule": "cosine", "seq_augment": True,
                            "jitter": (10.0, 0.2, 0.1)},
+    "zscore_brightness_x3": {"label_zscore": True, "seq_augment": True},
+    "zscore_photometric": {"label_zscore": True, "seq_augment": True, "jitter": (10.0, 0.2, 0.1)},
     "zscore_epochs_x2": {"label_zscore": True, "seq_epochs": 14, "cnn_epochs": 8},
     "zscore_cosine_epochs_x2": {"label_zscore": True, "lr_schedule": "cosine", "seq_epochs": 14,
                                 "cnn_epochs": 8},
@@ -47,14 +49,14 @@ VARIANTS = {
 """Profile changes of each variant (beside the default profile and val_split="time"). The
 ``*_epochs_x2`` variants train twice the default profile's epochs (7 -> 14 for the sequence
 models, 4 -> 8 x3 brightness draws for the CNN) on z-scored labels: does the recipe that won
-keep improving with more steps?"""
+keep improving with more steps? The ``zscore_*`` augmentation variants add the photometric
+augmentation to the default recipe (z-scored labels)."""
 CFG_VARIANTS = {
     "cnn_node": {"stacked_66x200": {"input_hw": list(config.PILOTNET_HW)}},
     "cnn": {"input_96": {"input_hw": [96, 96]}},
 }
 """Input-resolution variants per model (model_cfg changes)."""
-COMBOS = {"cnn_node": {"zscore_stacked_66x200": ("zscore_labels", "stacked_66x200")},
-          "cnn": {"zscore_input_96": ("zscore_labels", "input_96")}}
+COMBOS = {"cnn_node": {"zscore_stacked_66x200": ("zscore_labels", "stacked_66x200")}}
 """Variants made of two others per model (both sets of changes at once): do two levers that
 each won on their own add up?"""
 FIT_VARIANTS = {"zscore_labels": {"label_zscore": True}}
