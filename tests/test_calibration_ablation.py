@@ -178,6 +178,17 @@ def test_recipe_tables_and_export(tmp_path, monkeypatch):
     got = {(r["model"], r["lever"]): r["val_mse"] for r in recipe_study.study_table(doc)}
     assert got == {("cnn_lstm", "baseline"): 3e-3, ("cnn_lstm", "cosine"): 2.7e-3, ("cnn", "baseline"): 5e-3}
     assert len(recipe_study.scored_table(doc)) == 1
+    # a lever built on z-scored labels is compared with the default recipe's row too
+    (folder / "study.json").write_text(json.dumps([
+        {**row("zscore_labels", 2e-3), "changes": {"label_zscore": True}},
+        {**row("zscore_epochs_x2", 1.5e-3), "changes": {"label_zscore": True, "seq_epochs": 14}}]))
+    table = recipe_study.study_table(recipe_study.recorded_study(recipe_study.export(tmp_path / "r.json")))
+    by = {(r["model"], r["lever"]): r for r in table}
+    assert [r["lever"] for r in table if r["model"] == "cnn_lstm"][:2] == ["baseline", "zscore_labels"]
+    assert by["cnn_lstm", "zscore_epochs_x2"]["vs_zscore_labels_%"] == pytest.approx(-25.0)
+    assert by["cnn_lstm", "zscore_epochs_x2"]["vs_baseline_%"] == pytest.approx(-50.0)
+    assert by["cnn_lstm", "zscore_labels"]["vs_zscore_labels_%"] is None
+    assert by["cnn_lstm", "cosine"]["vs_zscore_labels_%"] is None
 
 
 def test_recipe_variants_combine_their_parts():

@@ -198,24 +198,39 @@ def recorded_study(path: Path = EXPORT_PATH) -> dict:
     return doc
 
 
+def _zscored(row: dict) -> bool:
+    """Whether the row's recipe trains on z-scored labels (the default recipe's lever)."""
+    return bool(row.get("changes", {}).get("label_zscore")) and row["lever"] != "zscore_labels"
+
+
+def _order(rows: list[dict], key: str) -> list[dict]:
+    """``rows`` by model (Table I's order), the baseline first, then ``key`` ascending."""
+    order = {m: i for i, m in enumerate(MODEL_CFG)}
+    return sorted(rows, key=lambda r: (order.get(r["model"], 9), r["lever"] != "baseline",
+                                       r["lever"] != "zscore_labels", key(r)))
+
+
 def study_table(doc: dict) -> list[dict]:
     """The trained rows, each model's baseline first, with the change of validation MSE
-    against that model's baseline (%, - = better)."""
+    against that model's baseline (%, - = better) and, for the variants built on z-scored
+    labels, against the ``zscore_labels`` row (the default recipe)."""
     base = {r["model"]: r["val_mse"] for r in doc["trained"] if r["lever"] == "baseline"}
-    order = {m: i for i, m in enumerate(MODEL_CFG)}
-    rows = sorted(doc["trained"], key=lambda r: (order.get(r["model"], 9), r["lever"] != "baseline",
-                                                  r["val_mse"]))
+    zs = {r["model"]: r["val_mse"] for r in doc["trained"] if r["lever"] == "zscore_labels"}
     return [{**{k: r.get(k) for k in TABLE_COLUMNS}, "train_s": r.get("train_s (history)"),
              "vs_baseline_%": (100 * (r["val_mse"] / base[r["model"]] - 1)
-                               if r["model"] in base else None)} for r in rows]
+                               if r["model"] in base else None),
+             "vs_zscore_labels_%": (100 * (r["val_mse"] / zs[r["model"]] - 1)
+                                    if _zscored(r) and r["model"] in zs else None)}
+            for r in _order(doc["trained"], lambda r: r["val_mse"])]
 
 
 def scored_table(doc: dict) -> list[dict]:
-    """The scored rows: test folder (both lenses) and October folder (left lens)."""
+    """The scored rows: test folder (both lenses) and October folder (left lens), each model's
+    baseline and ``zscore_labels`` rows first."""
     return [{"model": r["model"], "lever": r["lever"], "test_mse_rad2": r["test"]["mse"],
              "test_within_5deg_%": r["test"]["within_5deg"],
              "october_mse_rad2": r["october_left"]["mse"], "october_over_test": r["october_over_test"]}
-            for r in doc["scored"]]
+            for r in _order(doc["scored"], lambda r: r["test"]["mse"])]
 
 
 def main(argv=None) -> int:
