@@ -43,6 +43,23 @@ def test_schedule_and_conditions():
     assert ro.rollout_tracks(SMOKE) == ["paper"]
 
 
+def test_rollout_starts_spread_over_the_track():
+    """Short rollouts from one start would see one stretch of track in every iteration: the
+    starts of each (track, direction) follow frac(k x golden ratio) across iterations."""
+    conds = ro.rollout_conditions(config.get_profile("default"))
+    moved = [ro.spread_starts(conds, i) for i in range(3)]
+    assert [c.start for c in moved[0][:4]] == pytest.approx([0.0, ro.GOLDEN, 0.0, ro.GOLDEN])
+    # the pair (paper, cw) has two conditions (both speeds): iteration i holds terms 2i, 2i + 1
+    cw = [c.start for m in moved for c in m if c.track == "paper" and c.direction == "cw"]
+    assert cw == pytest.approx([(k * ro.GOLDEN) % 1.0 for k in range(6)])
+    gaps = np.diff(sorted(cw + [1.0]), prepend=0.0)
+    assert gaps.max() < 2.6 / len(cw)     # no stretch of track left out by much more than 1/n
+    assert all(m[j].speed == conds[j].speed and m[j].direction == conds[j].direction
+               and m[j].track == conds[j].track for m in moved for j in range(len(conds)))
+    shifted = ro.spread_starts([ro.RolloutCondition("oval", 0.9, "ccw", 0.6)], 1)[0]
+    assert shifted.start == pytest.approx((0.9 + ro.GOLDEN) % 1.0)
+
+
 def test_dagger_end_to_end_with_resume(workdir, capsys):
     out = workdir / "runs" / "dagger_node.pt"
     calls = []

@@ -76,7 +76,7 @@ def _collect(i: int, run_dir: Path, profile: Profile, tracks: list, workers: int
     """Iteration i's rollouts with the previous model: (bags, summary)."""
     b = ro.beta(i, profile.dagger_beta0, profile.dagger_beta_decay)
     learner = str(iteration_checkpoint(run_dir, i - 1))
-    conds = ro.rollout_conditions(profile, tracks)
+    conds = ro.spread_starts(ro.rollout_conditions(profile, tracks), i - 1)
     folder = run_dir / f"iter_{i:02d}" / "bags"
     folder.mkdir(parents=True, exist_ok=True)
     jobs = [(c, folder / f"roll_{j:02d}",

@@ -25,7 +25,8 @@ not be).
 from __future__ import annotations
 
 import itertools
-from dataclasses import asdict, dataclass
+import math
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +45,8 @@ from lib.study.executor import map_jobs
 
 ROLLOUT_LATENCY_MS = config.PD_LATENCY_MS
 """Latency of every rollout, ms (the PD's; see the module doc)."""
+GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
+"""The golden ratio's fractional part: the step of the rollouts' start sequence (:func:`spread_starts`)."""
 
 
 @dataclass(frozen=True)
@@ -75,11 +78,36 @@ def rollout_tracks(profile: Profile | None = None, track: str = "paper") -> list
 
 
 def rollout_conditions(profile: Profile | None = None, tracks=None) -> list[RolloutCondition]:
-    """Tracks x ``dagger_starts`` x both directions x ``dagger_speeds`` of the profile."""
+    """Tracks x ``dagger_starts`` x both directions x ``dagger_speeds`` of the profile (the
+    starts before :func:`spread_starts` moves them per iteration)."""
     p = profile or get_profile()
     tracks = rollout_tracks(p) if tracks is None else list(tracks)
     return [RolloutCondition(str(t), float(s), d, float(v))
             for t, s, d, v in itertools.product(tracks, p.dagger_starts, DIRECTIONS, p.dagger_speeds)]
+
+
+def spread_starts(conds: list[RolloutCondition], first: int = 0) -> list[RolloutCondition]:
+    """``conds`` with each start moved along the track so that short rollouts cover it all.
+
+    The k-th rollout of one (track, direction) in a run — counted from ``first`` x the number
+    of ``conds`` of that pair, so that the next iteration (or DART's next cycle) continues the
+    sequence — starts at ``start + frac(k * GOLDEN)`` (mod 1 of the arc length): a
+    low-discrepancy sequence, whose first n terms leave no gap wider than about 2.6 / n of the
+    track. Rollouts of a few seconds from one start would see the same short stretch of track
+    in every iteration; the learner's states are wherever it drives, and the evaluation starts
+    all round the track.
+    """
+    per_pair: dict = {}
+    for c in conds:
+        per_pair[(c.track, c.direction)] = per_pair.get((c.track, c.direction), 0) + 1
+    seen: dict = {}
+    out = []
+    for c in conds:
+        pair = (c.track, c.direction)
+        k = first * per_pair[pair] + seen.get(pair, 0)
+        seen[pair] = seen.get(pair, 0) + 1
+        out.append(replace(c, start=float((c.start + k * GOLDEN) % 1.0)))
+    return out
 
 
 def _executor(mode: str, learner, beta_: float, noise_rad: float, seed: int):
@@ -164,7 +192,9 @@ def record_dart_set(folder, frames: int, profile: Profile | None = None, *,
     """DART: record the PD with Gaussian noise on its executed command (labels clean) as bags
     ``folder/dart_XX``, cycling over ``conds`` (default: the profile's rollout conditions) with
     rollouts of ``dagger_rollout_s`` until ``frames`` labels are recorded (the last one cut
-    short) — pass DAgger's ``frames_added`` for the same budget of expert labels."""
+    short) — pass DAgger's ``frames_added`` for the same budget of expert labels. Cycle c of
+    the conditions starts where :func:`spread_starts` puts DAgger's iteration c + 1, so both
+    methods cover the same stretches of track."""
     p = profile or get_profile()
     noise = p.dart_noise_rad if noise_rad is None else float(noise_rad)
     if not (isinstance(frames, (int, np.integer)) and frames >= 1) or not 0 <= noise <= 1:
@@ -178,7 +208,7 @@ def record_dart_set(folder, frames: int, profile: Profile | None = None, *,
     jobs, left, j = [], int(frames), 0
     while left > 0:
         n = min(per, left)
-        jobs.append((conds[j % len(conds)], folder / f"dart_{j:02d}",
+        jobs.append((spread_starts(conds, j // len(conds))[j % len(conds)], folder / f"dart_{j:02d}",
                      int(config.make_rng(seed, "dart", j).integers(0, 2**31)), p.dagger_rollout_s,
                      {"mode": "dart", "noise_rad": noise, "frames": n}))
         left -= n
