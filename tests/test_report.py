@@ -52,6 +52,7 @@ def test_save_figure_defaults_to_the_profiles_reports_dir(tmp_path, monkeypatch)
 
 def test_show_table_prints_once_and_returns_nothing(capsys):
     assert show_table([{"a": 1, "b": "x|y"}]) is None
+    assert markdown_table([{"a": None, "b": 2.5e-3}]).splitlines()[-1] == "|  | 2.500e-03 |"
     out = capsys.readouterr().out
     assert out.count("| a | b |") == 1 and "x\\|y" in out      # a | in a cell is escaped
 

@@ -46,6 +46,9 @@ def _in_notebook() -> bool:
 
 
 def _fmt(value) -> str:
+    """One table cell: floats to 4 significant digits (or 3 in e-notation), None blank."""
+    if value is None:
+        return ""
     if isinstance(value, np.floating):  # np.float32 is not a float subclass
         value = float(value)
     if isinstance(value, float):
