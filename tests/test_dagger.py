@@ -172,6 +172,10 @@ def test_headline_grid(workdir):
     assert [r["speed"] for r in rows] == list(config.SPEEDS)
     for r in rows:                                              # smoke: one start, one lighting, 1 lap
         assert r["runs"] == 2 and 0 <= r["full_runs"] <= 2 and r["laps_of"] == 1
+    by_dir = dc.headline_rows({"m": out}, SMOKE, workers=1, by=("direction", "lighting"))
+    assert sorted(r["direction"] for r in by_dir) == ["ccw", "cw"] and "speed" not in by_dir[0]
+    assert sum(r["full_runs"] for r in by_dir) == sum(r["full_runs"] for r in rows)   # same runs
+    assert all(r["runs"] == 2 for r in by_dir)                  # both speeds in each cell
 
 
 def test_dart_set_is_recorded_once_and_reused(tmp_path):

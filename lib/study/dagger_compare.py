@@ -174,13 +174,14 @@ def headline_conditions(profile: Profile | None = None, starts=None) -> list:
 
 
 def headline_rows(checkpoints: dict, profile: Profile | None = None, laps: int | None = None,
-                  starts=None, workers: int = 2) -> list[dict]:
+                  starts=None, workers: int = 2, by=("speed",)) -> list[dict]:
     """The headline grid on the paper track — ``starts`` (default :data:`HEADLINE_STARTS`) x both
     directions x constant and varied lighting x 0.6 and 1.2 m/s, ``laps`` laps a run (default
     :data:`HEADLINE_LAPS`) — for each ``{label: checkpoint}``, each with its measured 1-thread
     latency. A profile with one start, one lighting or fewer laps (smoke) shrinks the grid to
-    those. Rows per model and speed: runs, full runs with the 95 % Wilson interval, mean laps,
-    mean |CTE| (m)."""
+    those. Rows per model and ``by`` (condition fields: "speed", "direction", "lighting",
+    "start"; default the speed): runs, full runs with the 95 % Wilson interval, mean laps, mean
+    |CTE| (m). The runs are cached, so a second call with another ``by`` drives nothing."""
     p = profile or get_profile()
     conds = headline_conditions(p, starts)
     laps = min(HEADLINE_LAPS, p.laps) if laps is None else laps
@@ -189,8 +190,8 @@ def headline_rows(checkpoints: dict, profile: Profile | None = None, laps: int |
         lat = drive_latency_ms(ckpt)
         grid = closed_loop_grid(f"model:{ckpt}", f"headline {label}", conds, p, laps=laps,
                                 latency_ms=lat, workers=workers, progress=False)
-        for agg in aggregate(grid, by=("speed",)):
-            rows.append({"model": label, "speed": agg["speed"], "runs": agg["runs"],
+        for agg in aggregate(grid, by=tuple(by)):
+            rows.append({"model": label, **{k: agg[k] for k in by}, "runs": agg["runs"],
                          "full_runs": agg["full_runs"],
                          "ci95_%": _ci_text(agg),
                          "laps_mean": agg["laps_mean"], "laps_of": agg["laps_of"],
