@@ -124,3 +124,11 @@ def test_write_index_lists_the_paper_set_and_the_rest(tmp_path):
     assert "[md](table1_real.md)" in text and "[csv](table1_real.csv)" in text
     assert "**fig8_cnn_node_euler_sim**" in text and "missing" in text
     assert "**something_else** — something else: [pdf](something_else.pdf), [png](something_else.png)" in text
+
+
+def test_log_line_names_files_relative_to_the_work_dir(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("RACECAR_WORKDIR", str(tmp_path))
+    report.log_line(f"DAgger {tmp_path / 'runs' / 'default' / 'dagger'}: done; root {tmp_path}")
+    assert capsys.readouterr().out == "DAgger runs/default/dagger: done; root .\n"
+    report.log_line("/elsewhere/x.pt is not under it")
+    assert capsys.readouterr().out == "/elsewhere/x.pt is not under it\n"

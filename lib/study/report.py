@@ -45,6 +45,14 @@ def _in_notebook() -> bool:
     return shell is not None and type(shell).__name__ == "ZMQInteractiveShell"
 
 
+def log_line(text: str) -> None:
+    """Print one log line with the files under the work dir named relative to it (``runs/...``,
+    ``data/...``): what a notebook shows names no machine's folders. Pass it as the ``log`` of
+    lib functions that report progress (e.g. ``dagger.run_dagger(..., log=report.log_line)``)."""
+    root = str(config.work_dir())
+    print(str(text).replace(root.rstrip("/\\") + "/", "").replace(root, "."))
+
+
 def _fmt(value) -> str:
     """One table cell: floats to 4 significant digits (or 3 in e-notation), None blank."""
     if value is None:
