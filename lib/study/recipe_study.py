@@ -75,11 +75,14 @@ def study_dir(model: str) -> Path:
     return config.runs_dir() / "study" / model
 
 
+STUDY_PROFILE = {"val_split": "time", "label_zscore": False}
+"""What every variant's profile changes first: the split by time, and the paper's loss on radians
+(the study's baseline; z-scored labels are one of its levers)."""
+
+
 def variant_profile(name: str, base: config.Profile) -> config.Profile:
-    """``base`` with the variant's levers and the split by time. The study's baseline is the
-    paper's loss on radians (``label_zscore=False``): z-scored labels are one of its levers."""
-    return dataclasses.replace(base, **{"val_split": "time", "label_zscore": False,
-                                        **VARIANTS.get(name, {})})
+    """``base`` with :data:`STUDY_PROFILE` and the profile levers of variant ``name``."""
+    return dataclasses.replace(base, **{**STUDY_PROFILE, **VARIANTS.get(name, {})})
 
 
 def variant_changes(model: str, name: str) -> tuple[dict, dict, dict, str | None]:
@@ -102,8 +105,7 @@ def run_variant(model: str, name: str, real_root: Path, base: config.Profile,
                 threads: int = 2) -> dict:
     """Train one variant (resumable) and return its study row."""
     changes, cfg_changes, levers, warm = variant_changes(model, name)
-    profile = dataclasses.replace(base, **{"val_split": "time", "label_zscore": False, **changes,
-                                           "threads": threads})
+    profile = dataclasses.replace(base, **{**STUDY_PROFILE, **changes, "threads": threads})
     cfg = {**MODEL_CFG[model], **cfg_changes}
     data = [Path(real_root) / d for d in config.REAL_TRAIN_DIRS]
     out = study_dir(model) / f"{name}.pt"
@@ -273,4 +275,4 @@ if __name__ == "__main__":
     sys.exit(_cli())
 
 __all__ = ["EXPORT_PATH", "collected_rows", "export", "recorded_study", "scored_table", "study_table",
-           "CFG_VARIANTS", "COMBOS", "FIT_VARIANTS", "VARIANTS", "WARM_VARIANTS", "run_variant", "score", "variant_changes", "variant_profile"]
+           "CFG_VARIANTS", "COMBOS", "FIT_VARIANTS", "STUDY_PROFILE", "VARIANTS", "WARM_VARIANTS", "run_variant", "score", "variant_changes", "variant_profile"]
