@@ -80,11 +80,6 @@ STUDY_PROFILE = {"val_split": "time", "label_zscore": False}
 (the study's baseline; z-scored labels are one of its levers)."""
 
 
-def variant_profile(name: str, base: config.Profile) -> config.Profile:
-    """``base`` with :data:`STUDY_PROFILE` and the profile levers of variant ``name``."""
-    return dataclasses.replace(base, **{**STUDY_PROFILE, **VARIANTS.get(name, {})})
-
-
 def variant_changes(model: str, name: str) -> tuple[dict, dict, dict, str | None]:
     """What variant ``name`` of ``model`` changes: (profile fields, model_cfg entries, fit()
     levers, warm-start zoo key or None); a :data:`COMBOS` name unites its parts' changes.
@@ -275,4 +270,4 @@ if __name__ == "__main__":
     sys.exit(_cli())
 
 __all__ = ["EXPORT_PATH", "collected_rows", "export", "recorded_study", "scored_table", "study_table",
-           "CFG_VARIANTS", "COMBOS", "FIT_VARIANTS", "STUDY_PROFILE", "VARIANTS", "WARM_VARIANTS", "run_variant", "score", "variant_changes", "variant_profile"]
+           "CFG_VARIANTS", "COMBOS", "FIT_VARIANTS", "STUDY_PROFILE", "VARIANTS", "WARM_VARIANTS", "run_variant", "score", "variant_changes"]
