@@ -12,6 +12,7 @@ from lib import config
 from lib.cli import main
 from lib.control import PDController
 from lib.data.sources import open_log
+from lib.errors import ConfigError
 from lib.learning.evaluate import evaluate_checkpoint
 from lib.models.checkpoint import load_checkpoint
 from lib.sim.gym_env import LineFollowEnv
@@ -58,6 +59,35 @@ def test_rollout_starts_spread_over_the_track():
                and m[j].track == conds[j].track for m in moved for j in range(len(conds)))
     shifted = ro.spread_starts([ro.RolloutCondition("oval", 0.9, "ccw", 0.6)], 1)[0]
     assert shifted.start == pytest.approx((0.9 + ro.GOLDEN) % 1.0)
+
+
+def test_rollout_lightings_rotate_per_cycle():
+    """Rollouts drive in the evaluation's lightings: half of each cycle's in each of two, every
+    condition in both over two cycles, the number of rollouts (the label budget) unchanged."""
+    prof = config.get_profile("default")
+    conds = ro.rollout_conditions(prof)
+    cycles = [ro.cycle_conditions(conds, c, prof.lightings) for c in range(2)]
+    assert all(len(cyc) == len(conds) for cyc in cycles)
+    for cyc in cycles:
+        assert sum(c.lighting == "varied" for c in cyc) == len(conds) // 2
+    assert all({cycles[0][j].lighting, cycles[1][j].lighting} == {"constant", "varied"}
+               for j in range(len(conds)))
+    # the starts are spread_starts' (the rotation moves nothing else)
+    assert [c.start for c in cycles[1]] == [c.start for c in ro.spread_starts(conds, 1)]
+    assert all(c.lighting == "constant" for c in ro.cycle_conditions(conds, 1, SMOKE.lightings))
+    with pytest.raises(ConfigError, match="no lightings"):
+        ro.rotate_lightings(conds, ())
+
+
+def test_rollout_drives_in_its_lighting(tmp_path):
+    """A rollout in varied lighting renders other frames than the same rollout in constant light."""
+    means = {}
+    for light in ("constant", "varied"):
+        cond = ro.RolloutCondition("paper", 0.1, "ccw", 0.6, light)
+        ro.rollout(cond, tmp_path / light, seed=3, rollout_s=0.2)
+        log = open_log(tmp_path / light)
+        means[light] = float(log.images[log.camera == "left"].astype(np.float64).mean())
+    assert abs(means["constant"] - means["varied"]) > 1.0
 
 
 def test_dagger_end_to_end_with_resume(workdir, capsys):

@@ -3,7 +3,8 @@
 Iteration 0 is behaviour cloning: the model trained on the PD training set (``pd_train`` of
 :func:`lib.study.recording.ensure_datasets`). Iteration i >= 1 rolls the previous iteration's
 model out in the mixture "the expert drives with probability beta_i = beta0 * decay ** i, per
-step" over the rollout conditions (tracks x starts x directions x speeds of the profile, see
+step" over the rollout conditions (tracks x starts x directions x speeds of the profile, starts
+moved along the track and lightings rotated per iteration, see
 :mod:`lib.study.dagger_rollout`), through the Gym env; the expert labels every visited frame
 from the image; the bags go under ``<run>/iter_XX/bags/``; the model is then retrained **from
 scratch** (:func:`lib.learning.train.fit`, seeded) on the base set plus every iteration's bags,
@@ -76,7 +77,7 @@ def _collect(i: int, run_dir: Path, profile: Profile, tracks: list, workers: int
     """Iteration i's rollouts with the previous model: (bags, summary)."""
     b = ro.beta(i, profile.dagger_beta0, profile.dagger_beta_decay)
     learner = str(iteration_checkpoint(run_dir, i - 1))
-    conds = ro.spread_starts(ro.rollout_conditions(profile, tracks), i - 1)
+    conds = ro.cycle_conditions(ro.rollout_conditions(profile, tracks), i - 1, profile.lightings)
     folder = run_dir / f"iter_{i:02d}" / "bags"
     folder.mkdir(parents=True, exist_ok=True)
     jobs = [(c, folder / f"roll_{j:02d}",

@@ -1,8 +1,8 @@
 """Rollouts that collect expert labels: the DAgger mixture and DART's noisy PD, through the Gym env.
 
 One rollout drives ``racecar-il/LineFollow-v0`` (:class:`lib.sim.gym_env.LineFollowEnv`) for
-``rollout_s`` simulated seconds in one condition (track, start, direction, speed), rendering
-both lenses. At every step the expert — the authors' camera PD, :class:`lib.control.PDController`
+``rollout_s`` simulated seconds in one condition (track, start, direction, speed, lighting),
+rendering both lenses. At every step the expert — the authors' camera PD, :class:`lib.control.PDController`
 — labels the left frame from the image alone, in frame order (its e_prev is the previous
 frame's error; no privileged pose); then the executed command is
 
@@ -61,6 +61,8 @@ class RolloutCondition:
     """"ccw" | "cw"."""
     speed: float
     """Speed set point, m/s."""
+    lighting: str = "constant"
+    """"constant" | "varied" (lib.sim.lighting, drawn from the rollout's seed)."""
 
 
 def beta(i: int, beta0: float, decay: float) -> float:
@@ -110,6 +112,30 @@ def spread_starts(conds: list[RolloutCondition], first: int = 0) -> list[Rollout
     return out
 
 
+def rotate_lightings(conds: list[RolloutCondition], lightings, first: int = 0) -> list[RolloutCondition]:
+    """``conds`` with condition j of cycle ``first`` driven in ``lightings[(j + first) % n]``.
+
+    The evaluation grids drive in every lighting of the profile (``Profile.lightings``); rollouts
+    in constant lighting alone never visit the learner's states under varied lighting. The
+    rotation keeps the number of rollouts (the label budget): with two lightings half of each
+    cycle's rollouts drive in each, and condition j swaps lighting from one cycle to the next.
+    In the default order (tracks x starts x directions x speeds, :func:`rollout_conditions`)
+    that pairs 0.6 m/s with constant and 1.2 m/s with varied lighting in iteration 1, and the
+    other way round in iteration 2.
+    """
+    lightings = tuple(lightings)
+    if not lightings:
+        raise ConfigError("rotate_lightings: no lightings given")
+    return [replace(c, lighting=str(lightings[(j + int(first)) % len(lightings)]))
+            for j, c in enumerate(conds)]
+
+
+def cycle_conditions(conds: list[RolloutCondition], cycle: int, lightings) -> list[RolloutCondition]:
+    """The rollout conditions of cycle ``cycle`` (DAgger iteration ``cycle + 1``, DART's cycle
+    ``cycle``): starts moved by :func:`spread_starts`, lightings by :func:`rotate_lightings`."""
+    return rotate_lightings(spread_starts(conds, cycle), lightings, cycle)
+
+
 def _executor(mode: str, learner, beta_: float, noise_rad: float, seed: int):
     """The function (obs, label) -> (executed command, whether the expert drove) of a rollout."""
     if mode == "dart":
@@ -146,7 +172,8 @@ def rollout(cond: RolloutCondition, path, seed: int, rollout_s: float, *, mode: 
                         actuation_ms=config.ACTUATION_MS, resets=True, render_lenses=LENSES)
     expert = PDController()
     act = _executor(mode, learner, beta_, noise_rad, seed)
-    obs, info = env.reset(seed=int(seed), options={"start": cond.start, "direction": cond.direction})
+    obs, info = env.reset(seed=int(seed), options={"start": cond.start, "direction": cond.direction,
+                                                   "lighting": cond.lighting})
     lat_ns = int(round(ROLLOUT_LATENCY_MS * 1e6))
     labels, executed, expert_steps = [], [], 0
     limit = frames if frames is not None else env.world.n_max
@@ -193,8 +220,8 @@ def record_dart_set(folder, frames: int, profile: Profile | None = None, *,
     ``folder/dart_XX``, cycling over ``conds`` (default: the profile's rollout conditions) with
     rollouts of ``dagger_rollout_s`` until ``frames`` labels are recorded (the last one cut
     short) — pass DAgger's ``frames_added`` for the same budget of expert labels. Cycle c of
-    the conditions starts where :func:`spread_starts` puts DAgger's iteration c + 1, so both
-    methods cover the same stretches of track."""
+    the conditions is DAgger's iteration c + 1 (:func:`cycle_conditions`: the same starts and
+    lightings), so both methods cover the same stretches of track in the same light."""
     p = profile or get_profile()
     noise = p.dart_noise_rad if noise_rad is None else float(noise_rad)
     if not (isinstance(frames, (int, np.integer)) and frames >= 1) or not 0 <= noise <= 1:
@@ -208,7 +235,8 @@ def record_dart_set(folder, frames: int, profile: Profile | None = None, *,
     jobs, left, j = [], int(frames), 0
     while left > 0:
         n = min(per, left)
-        jobs.append((spread_starts(conds, j // len(conds))[j % len(conds)], folder / f"dart_{j:02d}",
+        jobs.append((cycle_conditions(conds, j // len(conds), p.lightings)[j % len(conds)],
+                     folder / f"dart_{j:02d}",
                      int(config.make_rng(seed, "dart", j).integers(0, 2**31)), p.dagger_rollout_s,
                      {"mode": "dart", "noise_rad": noise, "frames": n}))
         left -= n
