@@ -302,6 +302,38 @@ def label_traces(real: dict, sim: dict, seconds: float = 20.0):
     return fig
 
 
+def label_spectra(real: dict, sim: dict):
+    """The steering labels' power spectral density (:func:`lib.study.realstats.label_spectrum`),
+    real training run against simulated set, one panel per expert, log scale.
+
+    ``real``: {"pd" | "person": (stamps s, labels rad)}; ``sim``: {"pd" | "person": (set name,
+    [(stamps, labels), ...])}; sources shorter than one Welch segment are left out. Returns the
+    Figure."""
+    from lib.study.realstats import spectrum_or_none
+
+    kinds = [k for k in ("pd", "person") if k in real or k in sim]
+    fig, axes = plt.subplots(1, len(kinds), figsize=(5.6 * len(kinds), 3.8), squeeze=False)
+    for ax, kind in zip(axes[0], kinds):
+        spec = spectrum_or_none([real[kind]]) if kind in real else None
+        if spec is not None:
+            ax.semilogy(spec["freq_hz"][1:], spec["psd_rad2_per_hz"][1:], "k.-", lw=1.2, label="real")
+        name, runs = sim.get(kind, ("", []))
+        spec = spectrum_or_none(runs)
+        if spec is not None:
+            ax.semilogy(spec["freq_hz"][1:], spec["psd_rad2_per_hz"][1:], ".-", color="tab:red",
+                        lw=1.2, label=f"simulated ({name})")
+        ax.set_title({"pd": "the authors' PD", "person": "a person (real) / the person-like driver"}[kind])
+        ax.set_xlabel("frequency (Hz)")
+        ax.set_ylabel("label power density (rad²/Hz)")
+        ax.grid(alpha=0.3, which="both")
+        if ax.lines:
+            ax.legend(fontsize=8)
+        else:
+            ax.text(0.5, 0.5, "runs shorter than one segment", transform=ax.transAxes, ha="center")
+    fig.tight_layout()
+    return fig
+
+
 def track_gallery(tracks: list, title: str = "", size: float = 3.6):
     """The tracks ``tracks`` (built-in names, ``"random:SEED"`` or Track objects) from above, side
     by side, each titled with its name and length; axes in m. Returns the Figure."""
