@@ -202,6 +202,17 @@ def output_lock(path, what: str = "output"):
             os.close(fd)
 
 
+def shown_path(path) -> str:
+    """``path`` as messages name it: relative to the work dir (``runs/...``, ``data/...``) when it
+    lies under it, else as given — so a notebook's output names no machine's folders."""
+    from lib.config import work_dir
+
+    try:
+        return str(Path(path).resolve().relative_to(work_dir()))
+    except ValueError:
+        return str(path)
+
+
 def file_digest(path, length: int = 16) -> str:
     """The SHA-1 of a file's bytes, read in 1 MiB blocks, as the first ``length`` hex digits.
 

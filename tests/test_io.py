@@ -145,3 +145,10 @@ def test_progress_bars_are_off_when_racecar_progress_is_0(monkeypatch):
     bar = tqdm(range(3))                  # pytest's stderr is no terminal
     assert bar.disable is False and bar.leave is False and bar.mininterval == 5.0
     bar.close()
+
+
+def test_shown_path_is_relative_to_the_work_dir(tmp_path, monkeypatch):
+    monkeypatch.setenv(config.WORKDIR_ENV, str(tmp_path))
+    assert lib.io.shown_path(tmp_path / "runs" / "x.pt") == os.path.join("runs", "x.pt")
+    outside = tmp_path.parent / "elsewhere.pt"
+    assert lib.io.shown_path(outside) == str(outside)

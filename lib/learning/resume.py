@@ -9,6 +9,7 @@ import numpy as np
 import torch
 
 from lib.errors import CheckpointError
+from lib.io import shown_path
 from lib.models.checkpoint import TRAIN_STATE_FORMAT, plain, read_checkpoint, safe_load
 from lib.progress import tqdm
 
@@ -58,7 +59,7 @@ def _load_last(last: Path, fingerprint: dict) -> dict | None:
         raise CheckpointError(f"{exc}; delete it or train with resume=False (--fresh)") from None
     if state["fingerprint"] != fingerprint:
         differ = sorted(k for k in fingerprint if state["fingerprint"].get(k) != fingerprint[k])
-        tqdm.write(f"{last}: saved for another configuration (differs in {', '.join(differ)}); "
+        tqdm.write(f"{shown_path(last)}: saved for another configuration (differs in {', '.join(differ)}); "
                    "starting afresh")
         return None
     return state
