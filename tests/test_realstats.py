@@ -189,6 +189,7 @@ def test_spectrum_rows_compare_real_and_simulated():
     assert [r["data"] for r in rows] == ["real", "simulated pd_train"]
     assert set(rows[0]) >= {"0-0.5 Hz", "6-10 Hz", "segments"}
     assert rows[1]["top band real / sim"] == pytest.approx(9.0, rel=0.25)   # (0.03 / 0.01)²
+    assert rows[0]["top band real / sim"] is None          # every row has the column
     # a set shorter than one segment (the smoke profile's) is left out, not an error
     short = {"person": ("human_ccw", [(t[:40], np.zeros(40))])}
     assert R.spectrum_or_none(short["person"][1]) is None

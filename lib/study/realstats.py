@@ -150,7 +150,8 @@ def spectrum_or_none(runs, **kw) -> dict | None:
 
 def spectrum_rows(real: dict, sim: dict, bands=SPECTRUM_BANDS_HZ) -> list[dict]:
     """One row per expert and source: the mean label density per band (rad²/Hz, columns named
-    by the band) and, for a simulated set, the ratio real / simulated of the top band. Sources
+    by the band) and, for a simulated set, the ratio real / simulated of the top band (None in
+    the real rows and without a real run). Sources
     shorter than one Welch segment are left out.
 
     ``real``: {"pd" | "person": (stamps s, labels rad)} (one run each); ``sim``: {"pd" |
@@ -167,8 +168,8 @@ def spectrum_rows(real: dict, sim: dict, bands=SPECTRUM_BANDS_HZ) -> list[dict]:
             dens = band_psd(spec, bands)
             row = {"expert": kind, "data": source, "segments": spec["segments"]}
             row.update({f"{lo:g}-{hi:g} Hz": d for (lo, hi), d in zip(bands, dens)})
-            if source != "real" and spec_real is not None:
-                row["top band real / sim"] = band_psd(spec_real, bands)[-1] / dens[-1]
+            row["top band real / sim"] = (band_psd(spec_real, bands)[-1] / dens[-1]
+                                          if source != "real" and spec_real is not None else None)
             rows.append(row)
     return rows
 
