@@ -210,3 +210,31 @@ def test_label_spectra_figure_has_labelled_log_axes():
     assert all("Hz" in ax.get_xlabel() and "rad²/Hz" in ax.get_ylabel() for ax in axes)
     assert len(axes[0].lines) == 2 and len(axes[1].lines) == 1     # no real person run given
     plt.close(fig)
+
+
+def test_frame_jitter_and_channel_flicker():
+    t = np.arange(50) * 0.04
+    assert R.frame_jitter(np.arange(50) * 3.0, t) == 0.0          # a steady drift is no jitter
+    alt = np.where(np.arange(50) % 2, 1.0, -1.0)                  # +-1 every frame: d = +-2
+    assert R.frame_jitter(alt, t) == pytest.approx(1.4826 * 2.0)  # d = +-2 about its median 0
+    noisy = np.random.default_rng(0).normal(0, 1.0, 2000)
+    assert R.frame_jitter(noisy, np.arange(2000) * 0.04) == pytest.approx(np.sqrt(1.5), rel=0.1)
+    gapped = np.arange(50) * 0.1                                  # every interval over 60 ms
+    assert math.isnan(R.frame_jitter(noisy[:50], gapped))
+    frames = np.full((6, 8, 8, 3), 100, np.uint8)
+    assert np.array_equal(R.channel_flicker(frames, 0.0), frames)
+    a, b = R.channel_flicker(frames, 0.05, seed=3), R.channel_flicker(frames, 0.05, seed=3)
+    assert np.array_equal(a, b) and not np.array_equal(a, frames)
+    assert np.all(a[..., 1] == 100)                               # green is the reference
+    with pytest.raises(ConfigError, match="sigma"):
+        R.channel_flicker(frames, 0.7)
+
+
+def test_frame_flicker_sees_a_white_balance_wobble():
+    view = camera_views("paper", 0.1)["left"]
+    crops = np.stack([R.to_crop(view)] * 40)
+    t = np.arange(40) * 0.04
+    steady = R.frame_flicker(crops, t)
+    assert steady["frames"] == 40 and steady["floor_b_minus_r_jitter"] == pytest.approx(0.0, abs=1e-9)
+    wobble = R.frame_flicker(R.channel_flicker(crops, 0.02, seed=1), t)
+    assert wobble["floor_b_minus_r_jitter"] > 0.5 and wobble["floor_s_jitter"] > 0.1

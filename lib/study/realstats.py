@@ -231,6 +231,60 @@ def unwrap_hue(h) -> np.ndarray:
     return np.where(h < 90, h + 180, h)
 
 
+def floor_mask(img: np.ndarray, comp: np.ndarray | None) -> np.ndarray:
+    """(224, 224) bool: the floor band :data:`FLOOR_ROWS` of a crop without the tape ``comp``
+    (7x7 dilated; :func:`lib.study.calibration_features.tape_component`) and the dark lines
+    (5x5 dilated)."""
+    m = np.zeros((S, S), bool)
+    m[FLOOR_ROWS[0]:FLOOR_ROWS[1]] = True
+    if comp is not None:
+        m &= cv2.dilate(comp, np.ones((7, 7), np.uint8)) == 0
+    m &= cv2.dilate(dark_lines(img, comp), np.ones((5, 5), np.uint8)) == 0
+    return m
+
+
+def frame_jitter(x, stamps_s, max_step_s: float = 0.06) -> float:
+    """1.4826 x the median absolute deviation of x_k - (x_(k-1) + x_(k+1)) / 2 over consecutive
+    frames at most ``max_step_s`` apart (nan values dropped): the detector view's jitter
+    statistic for any per-frame value."""
+    x, t = np.asarray(x, float), np.asarray(stamps_s, float)
+    dt = np.diff(t)
+    ok = (dt[:-1] <= max_step_s) & (dt[1:] <= max_step_s)
+    d = (x[1:-1] - (x[:-2] + x[2:]) / 2)[ok]
+    d = d[np.isfinite(d)]
+    return float(1.4826 * np.median(np.abs(d - np.median(d)))) if d.size else math.nan
+
+
+def frame_flicker(crops, stamps_s) -> dict:
+    """How much a camera's colour changes from frame to frame: :func:`frame_jitter` of the
+    floor's mean S, of the floor's mean B - R (a white-balance proxy) and of the tape's median S,
+    over 224x224 crops in time order (simulated frames through the real files' format first)."""
+    fs, br, ts = [], [], []
+    for img in crops:
+        comp, hsv = tape_component(img)
+        m = floor_mask(img, comp)
+        fs.append(float(hsv[..., 1][m].mean()) if m.any() else math.nan)
+        br.append(float(img[..., 0][m].mean() - img[..., 2][m].mean()) if m.any() else math.nan)
+        ts.append(float(np.median(hsv[..., 1][comp > 0])) if comp is not None else math.nan)
+    return {"frames": len(fs), "floor_s_jitter": frame_jitter(fs, stamps_s),
+            "floor_b_minus_r_jitter": frame_jitter(br, stamps_s),
+            "tape_s_jitter": frame_jitter(ts, stamps_s)}
+
+
+def channel_flicker(images, sigma: float, seed: int = 0) -> np.ndarray:
+    """``images`` ((N, H, W, 3) uint8 BGR) with the blue and red channels of each frame scaled by
+    gains drawn from N(1, sigma) (``make_rng(seed, "channel-flicker")``, one pair per frame): a
+    white balance that wobbles from frame to frame, to test what such a wobble does to the
+    detector (:func:`frame_flicker` measures the real one)."""
+    if not 0 <= float(sigma) < 0.5:
+        raise ConfigError(f"channel_flicker: sigma {sigma!r} must be in [0, 0.5)")
+    images = np.asarray(images)
+    rng = config.make_rng(seed, "channel-flicker")
+    gains = np.ones((len(images), 1, 1, 3), np.float32)
+    gains[:, 0, 0, [0, 2]] = 1.0 + rng.normal(0.0, float(sigma), (len(images), 2))
+    return np.clip(images.astype(np.float32) * gains, 0, 255).round().astype(np.uint8)
+
+
 class ImageStats:
     """Accumulates tape, floor and glare statistics of 224x224 crops (:meth:`add`, :meth:`summary`).
 
@@ -254,11 +308,7 @@ class ImageStats:
             if core.any():
                 self.core.append(self._sample(np.hstack([hsv[core > 0], img[core > 0]]), 300))
             fr["tape_in_window"] = tape_window_share(hsv[comp > 0])
-        m = np.zeros((S, S), bool)
-        m[FLOOR_ROWS[0]:FLOOR_ROWS[1]] = True
-        if comp is not None:
-            m &= cv2.dilate(comp, np.ones((7, 7), np.uint8)) == 0
-        m &= cv2.dilate(dark_lines(img, comp), np.ones((5, 5), np.uint8)) == 0
+        m = floor_mask(img, comp)
         if m.any():
             f = hsv[m]
             self.floor.append(self._sample(np.hstack([f, img[m]]), 400))
