@@ -303,13 +303,13 @@ def label_traces(real: dict, sim: dict, seconds: float = 20.0):
 
 
 def label_spectra(real: dict, sim: dict):
-    """The steering labels' power spectral density (:func:`lib.study.realstats.label_spectrum`),
+    """The steering labels' power spectral density (:func:`lib.study.spectra.label_spectrum`),
     real training run against simulated set, one panel per expert, log scale.
 
     ``real``: {"pd" | "person": (stamps s, labels rad)}; ``sim``: {"pd" | "person": (set name,
     [(stamps, labels), ...])}; sources shorter than one Welch segment are left out. Returns the
     Figure."""
-    from lib.study.realstats import spectrum_or_none
+    from lib.study.spectra import spectrum_or_none
 
     kinds = [k for k in ("pd", "person") if k in real or k in sim]
     fig, axes = plt.subplots(1, len(kinds), figsize=(5.6 * len(kinds), 3.8), squeeze=False)
