@@ -59,8 +59,8 @@ def _load_last(last: Path, fingerprint: dict) -> dict | None:
         raise CheckpointError(f"{exc}; delete it or train with resume=False (--fresh)") from None
     if state["fingerprint"] != fingerprint:
         differ = sorted(k for k in fingerprint if state["fingerprint"].get(k) != fingerprint[k])
-        tqdm.write(f"{shown_path(last)}: saved for another configuration (differs in {', '.join(differ)}); "
-                   "starting afresh")
+        tqdm.write(f"{shown_path(last)}: saved for another configuration (differs in "
+                   f"{', '.join(differ)}); starting afresh")
         return None
     return state
 

@@ -276,6 +276,10 @@ def dagger_progress(runs: dict[str, list[dict]]):
     return fig
 
 
+EXPERT_TITLES = {"pd": "the authors' PD", "person": "a person (real) / the person-like driver"}
+"""Panel titles of the real-vs-simulated expert figures (:func:`label_traces`, :func:`label_spectra`)."""
+
+
 def label_traces(real: dict, sim: dict, seconds: float = 20.0):
     """Steering labels over ``seconds`` of each expert: real training run against simulated set.
 
@@ -293,7 +297,7 @@ def label_traces(real: dict, sim: dict, seconds: float = 20.0):
             keep = t <= seconds
             ax.plot(t[keep], np.clip(u[keep], -config.STEER_LIMIT, config.STEER_LIMIT),
                     color=colour, lw=1.0, marker=".", ms=2, label=source)
-        ax.set_title({"pd": "the authors' PD", "person": "a person (real) / the person-like driver"}[kind])
+        ax.set_title(EXPERT_TITLES[kind])
         ax.set_ylabel("steering label (rad)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="upper right")
@@ -316,13 +320,14 @@ def label_spectra(real: dict, sim: dict):
     for ax, kind in zip(axes[0], kinds):
         spec = spectrum_or_none([real[kind]]) if kind in real else None
         if spec is not None:
-            ax.semilogy(spec["freq_hz"][1:], spec["psd_rad2_per_hz"][1:], "k.-", lw=1.2, label="real")
+            ax.semilogy(spec["freq_hz"][1:], spec["psd_rad2_per_hz"][1:], "k.-", lw=1.2,
+                        label="real")
         name, runs = sim.get(kind, ("", []))
         spec = spectrum_or_none(runs)
         if spec is not None:
             ax.semilogy(spec["freq_hz"][1:], spec["psd_rad2_per_hz"][1:], ".-", color="tab:red",
                         lw=1.2, label=f"simulated ({name})")
-        ax.set_title({"pd": "the authors' PD", "person": "a person (real) / the person-like driver"}[kind])
+        ax.set_title(EXPERT_TITLES[kind])
         ax.set_xlabel("frequency (Hz)")
         ax.set_ylabel("label power density (rad²/Hz)")
         ax.grid(alpha=0.3, which="both")

@@ -26,8 +26,8 @@ def label_spectrum(runs, fs_hz: float = SPECTRUM_HZ, segment: int = SPECTRUM_SEG
     """Welch power spectral density of steering labels: at which frequencies they change.
 
     ``runs``: ``[(stamps s, labels rad), ...]`` in time order, one per run. Each run's labels,
-    clipped to ±0.34 rad as in :func:`lib.study.realstats.label_stats`, are interpolated linearly onto a uniform
-    ``fs_hz`` grid (irregular real frames, including their drops, become one regular series;
+    clipped to ±0.34 rad as in :func:`lib.study.realstats.label_stats`, are interpolated
+    linearly onto a uniform ``fs_hz`` grid (irregular real frames, including their drops, become one regular series;
     the interpolation damps the top of the band a little, the same way for real and simulated
     stamps) and cut into Hann-windowed segments of ``segment`` samples with half overlap, each
     with its mean removed; the one-sided densities of all segments of all runs are averaged.
@@ -87,8 +87,7 @@ def spectrum_or_none(runs, **kw) -> dict | None:
 def spectrum_rows(real: dict, sim: dict, bands=SPECTRUM_BANDS_HZ) -> list[dict]:
     """One row per expert and source: the mean label density per band (rad²/Hz, columns named
     by the band) and, for a simulated set, the ratio real / simulated of the top band (None in
-    the real rows and without a real run). Sources
-    shorter than one Welch segment are left out.
+    the real rows and without a real run). Sources shorter than one Welch segment are left out.
 
     ``real``: {"pd" | "person": (stamps s, labels rad)} (one run each); ``sim``: {"pd" |
     "person": (name, [(stamps, labels), ...])}."""
