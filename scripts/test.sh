@@ -5,7 +5,9 @@ source "$(dirname "$0")/setup.sh"
 export RACECAR_PROFILE=${RACECAR_PROFILE:-smoke}
 export RACECAR_PROGRESS=${RACECAR_PROGRESS:-0}   # executed notebooks keep no progress bars
 set +e
-python -m pytest tests notebooks --nbval-lax --nbval-current-env -p no:cacheprovider -rs --durations=8 "$@"
+# the notebooks first: the papermill test (tests/test_papermill.py) then reads back the smoke
+# sets and runs they recorded instead of recording them a second time
+python -m pytest notebooks tests --nbval-lax --nbval-current-env -p no:cacheprovider -rs --durations=8 "$@"
 rc=$?
 set -e
 if [ "$rc" -eq 5 ]; then

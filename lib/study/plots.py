@@ -339,6 +339,65 @@ def label_spectra(real: dict, sim: dict):
     return fig
 
 
+def detector_noise(rows: list[dict], real: dict | None = None, real_jitter_px: float | None = None,
+                   real_labels=None):
+    """The PD with white noise on its detector's e (:mod:`lib.study.detector_noise`): mean abs
+    steering rate and autocorrelation at 0.2 s against the e jitter on frames in the real files'
+    format (noise included, as the real run's is measured), one point per sigma (the matched run ringed), the real PD run's values and e jitter as lines, the
+    goal bands shaded; third panel, the label spectra of the real run, the noiseless simulated PD
+    and the matched run. ``rows``: :func:`~lib.study.detector_noise.sweep` rows (plus the
+    matched one); ``real``: the real run's label_stats; ``real_labels``: its (stamps s, labels
+    rad). Returns the Figure."""
+    from lib.study.experts import GOAL
+    from lib.study.spectra import spectrum_or_none
+
+    sweep = sorted((r for r in rows if not r.get("matched")), key=lambda r: r["sigma_px"])
+    matched = [r for r in rows if r.get("matched")]
+    fig, axes = plt.subplots(1, 3, figsize=(15.5, 4.0))
+    lo, hi = GOAL["rate_ratio"]
+    panels = (("mean_abs_rate", "mean |steering rate| (rad/s)",
+               (lambda v: (lo * v, hi * v))),
+              ("ac_0.2s", "autocorrelation at 0.2 s",
+               (lambda v: (v - GOAL["ac_abs_diff"], v + GOAL["ac_abs_diff"]))))
+    for ax, (key, label, band) in zip(axes[:2], panels):
+        x = [r["e_stored_jitter_px"] for r in sweep]
+        ax.plot(x, [r[key] for r in sweep], "o-", color="tab:red", label="simulated PD + e noise")
+        for r, xi in zip(sweep, x):
+            ax.annotate(f"σ {r['sigma_px']:g}", (xi, r[key]), fontsize=7, xytext=(3, 3),
+                        textcoords="offset points")
+        for r in matched:
+            ax.plot(r["e_stored_jitter_px"], r[key], "o", ms=11, mfc="none", mec="k",
+                    label=f"matched (σ {r['sigma_px']:.2f} px)")
+        if real:
+            ax.axhline(real[key], color="k", lw=1.2, label="real PD run")
+            ax.axhspan(*band(real[key]), color="k", alpha=0.08, label="goal band")
+        if real_jitter_px is not None and np.isfinite(real_jitter_px):
+            ax.axvline(real_jitter_px, color="k", ls="--", lw=1, label="real frames' e jitter")
+        ax.set_xlabel("e jitter on stored-format frames, noise included (px)")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    ax = axes[2]
+    curves = [("real PD run", [real_labels] if real_labels is not None else [], "k")]
+    curves += [(f"simulated, σ {r['sigma_px']:g} px", r["runs"], "tab:red") for r in sweep[:1]]
+    curves += [(f"matched, σ {r['sigma_px']:.2f} px", r["runs"], "tab:blue") for r in matched]
+    for name, runs, colour in curves:
+        spec = spectrum_or_none(runs)
+        if spec is not None:
+            ax.semilogy(spec["freq_hz"][1:], spec["psd_rad2_per_hz"][1:], ".-", color=colour, lw=1.1,
+                        label=name)
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel("label power density (rad²/Hz)")
+    ax.grid(alpha=0.3, which="both")
+    if ax.lines:
+        ax.legend(fontsize=7)
+    else:
+        ax.text(0.5, 0.5, "runs shorter than one segment", transform=ax.transAxes, ha="center")
+    fig.suptitle("the PD with white noise on its detector's error, paper track, 0.6 m/s, real timing")
+    fig.tight_layout()
+    return fig
+
+
 def track_gallery(tracks: list, title: str = "", size: float = 3.6):
     """The tracks ``tracks`` (built-in names, ``"random:SEED"`` or Track objects) from above, side
     by side, each titled with its name and length; axes in m. Returns the Figure."""
