@@ -35,6 +35,7 @@ import numpy as np
 from lib import config
 from lib.control.lane import detect_line, real_to_frame
 from lib.control.pd import PDController, pd_step
+from lib.data.real import read_real_folder
 from lib.errors import ConfigError
 from lib.sim.world import run_closed_loop
 from lib.study.detector_view import MAX_STEP_S, robust_sd, view_stats
@@ -173,8 +174,6 @@ def seconds_for(profile) -> float:
 def real_e_jitter(root) -> dict:
     """The detector's e jitter (:func:`lib.study.detector_view.view_stats`) on the left lens of
     each real training folder: {"pd": px, "person": px}."""
-    from lib.data.real import read_real_folder
-
     out = {}
     for kind, folder in zip(("pd", "person"), config.REAL_TRAIN_DIRS):
         log = read_real_folder(Path(root) / folder, "left")
