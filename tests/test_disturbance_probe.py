@@ -1,6 +1,7 @@
 """The disturbance probe: each disturbance does what it says; the signature reads a roll."""
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -32,7 +33,6 @@ def test_chroma_noise_has_its_std(frame):
 
 def test_tape_saturation_touches_the_red_tape_only(frame):
     out = dp.disturb(frame, "tape_saturation", 0.3, np.random.default_rng(0))
-    import cv2
     hsv = cv2.cvtColor(frame, cv2.COLOR_BGR2HSV)
     red = ((hsv[..., 0] >= 140) | (hsv[..., 0] <= 10)) & (hsv[..., 1] > 25)
     changed = np.any(out != frame, axis=2)
@@ -55,8 +55,9 @@ def test_roll_rotates_about_the_centre():
 def test_bad_kind_and_level(frame):
     with pytest.raises(ConfigError, match="disturbance 'blur'"):
         dp.disturb(frame, "blur", 1.0, np.random.default_rng(0))
-    with pytest.raises(ConfigError, match="level"):
-        dp.disturb(frame, "roll", float("nan"), np.random.default_rng(0))
+    for bad in (float("nan"), -1.0, "much", None):
+        with pytest.raises(ConfigError, match="disturbance roll: level"):
+            dp.disturb(frame, "roll", bad, np.random.default_rng(0))
 
 
 def test_signature_sees_a_roll_move_both_rows_together():

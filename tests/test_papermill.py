@@ -50,7 +50,7 @@ def test_seed_smoke_caches_copies_smoke_files_only(tmp_path):
 def test_papermill_profile_parameter_reaches_every_part(tmp_path):
     # the smoke sets and runs that nbval's pass over the notebooks (run first) left in the work
     # dir are read back here instead of being recorded a second time
-    seed_smoke_caches(config.work_dir(), tmp_path)
+    seeded = seed_smoke_caches(config.work_dir(), tmp_path)
     env = {**os.environ, "RACECAR_PROFILE": "default", "RACECAR_WORKDIR": str(tmp_path),
            "RACECAR_PROGRESS": "0", "MPLBACKEND": "Agg"}
     env.pop("RACECAR_REAL_DATA", None)               # the real-data parts skip: faster
@@ -62,7 +62,11 @@ def test_papermill_profile_parameter_reaches_every_part(tmp_path):
     text = "\n".join(o.get("text", "") for c in nbformat.read(out, as_version=4).cells
                      for o in c.get("outputs", []))
     assert "profile smoke" in text and "profile default" not in text
-    assert (tmp_path / "data" / "smoke").is_dir() and not (tmp_path / "data" / "default").exists()
+    if "data/smoke" in seeded:        # the seeded sets were read back, not recorded again
+        assert "data sets: 0 computed now, 1 read back" in text
+    else:                             # the run recorded them itself
+        assert (tmp_path / "data" / "smoke" / "manifest.json").is_file()
+    assert not (tmp_path / "data" / "default").exists()
     assert (tmp_path / "reports" / "smoke").is_dir() and not (tmp_path / "reports" / "default").exists()
     assert not (tmp_path / "runs" / "closed_loop").exists() or all(
         p.name.endswith("-smoke.json") for p in (tmp_path / "runs" / "closed_loop").iterdir())

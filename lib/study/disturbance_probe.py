@@ -53,7 +53,10 @@ def disturb(frame: np.ndarray, kind: str, level: float, rng: np.random.Generator
     ``rng`` (a new array; level 0 returns an unchanged copy)."""
     if kind not in KINDS:
         raise ConfigError(f"disturbance {kind!r}: expected one of {', '.join(KINDS)}")
-    level = float(level)
+    try:
+        level = float(level)
+    except (TypeError, ValueError):
+        raise ConfigError(f"disturbance {kind}: level {level!r} is not a number") from None
     if not (math.isfinite(level) and level >= 0):
         raise ConfigError(f"disturbance {kind}: level {level!r} must be finite and >= 0")
     if level == 0:

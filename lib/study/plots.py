@@ -9,6 +9,8 @@ import numpy as np
 
 from lib import config
 from lib.data.dataset import brightness, resize_frame, to_real_format
+from lib.study.experts import GOAL
+from lib.study.spectra import spectrum_or_none
 
 
 def rgb(img: np.ndarray) -> np.ndarray:
@@ -313,8 +315,6 @@ def label_spectra(real: dict, sim: dict):
     ``real``: {"pd" | "person": (stamps s, labels rad)}; ``sim``: {"pd" | "person": (set name,
     [(stamps, labels), ...])}; sources shorter than one Welch segment are left out. Returns the
     Figure."""
-    from lib.study.spectra import spectrum_or_none
-
     kinds = [k for k in ("pd", "person") if k in real or k in sim]
     fig, axes = plt.subplots(1, len(kinds), figsize=(5.6 * len(kinds), 3.8), squeeze=False)
     for ax, kind in zip(axes[0], kinds):
@@ -348,9 +348,6 @@ def detector_noise(rows: list[dict], real: dict | None = None, real_jitter_px: f
     and the matched run. ``rows``: :func:`~lib.study.detector_noise.sweep` rows (plus the
     matched one); ``real``: the real run's label_stats; ``real_labels``: its (stamps s, labels
     rad). Returns the Figure."""
-    from lib.study.experts import GOAL
-    from lib.study.spectra import spectrum_or_none
-
     sweep = sorted((r for r in rows if not r.get("matched")), key=lambda r: r["sigma_px"])
     matched = [r for r in rows if r.get("matched")]
     fig, axes = plt.subplots(1, 3, figsize=(15.5, 4.0))
