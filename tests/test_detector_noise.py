@@ -149,3 +149,25 @@ def test_real_e_jitter_and_matched_run(real_root):
     rows = dn.sweep((0.0, 6.0), seconds=4.0)
     run = dn.matched_run(rows, jitter["pd"], seconds=4.0)
     assert run["matched"] and 0.0 < run["sigma_px"] < 6.0
+
+
+def test_figure_with_and_without_the_real_run():
+    import matplotlib
+    matplotlib.use("Agg")
+    from lib.study import plots
+
+    rng = np.random.default_rng(5)
+    t = np.arange(800) * 0.05
+    def row(sigma, matched=False):
+        return {"sigma_px": sigma, "e_stored_jitter_px": 1.5 + sigma, "mean_abs_rate": 0.3 + 0.1 * sigma,
+                "ac_0.2s": 0.93 - 0.01 * sigma, "runs": [(t, 0.1 * rng.standard_normal(t.size))],
+                **({"matched": True} if matched else {})}
+    rows = [row(0.0), row(2.0), row(4.0), row(2.2, matched=True)]
+    real = {"mean_abs_rate": 0.72, "ac_0.2s": 0.80}
+    fig = plots.detector_noise(rows, real, 3.7, (t, 0.1 * rng.standard_normal(t.size)))
+    axes = fig.axes
+    assert len(axes) == 3 and all(ax.get_xlabel() and ax.get_ylabel() for ax in axes)
+    assert "rad/s" in axes[0].get_ylabel() and "Hz" in axes[2].get_xlabel()
+    assert len(axes[2].lines) == 3                       # real, noiseless, matched spectra
+    bare = plots.detector_noise(rows[:3], None, None, None)
+    assert len(bare.axes[2].lines) == 1                  # only the noiseless run's spectrum

@@ -38,10 +38,10 @@ from lib.control.pd import PDController, pd_step
 from lib.data.real import read_real_folder
 from lib.errors import ConfigError
 from lib.sim.world import run_closed_loop
-from lib.study.detector_view import MAX_STEP_S, robust_sd, view_stats
+from lib.study.detector_view import MAX_STEP_S, view_stats
 from lib.study.experts import expert_spec, paired_labels
 from lib.study.format_study import real_format
-from lib.study.realstats import label_stats
+from lib.study.realstats import frame_jitter, label_stats
 from lib.study.spectra import SPECTRUM_BANDS_HZ, band_psd, spectrum_or_none
 
 SIGMAS_PX = (0.0, 1.0, 2.0, 3.0, 4.0, 6.0)
@@ -107,17 +107,14 @@ class NoisyPD(PDController):
 
 
 def e_jitter(e_px, stamps_s, max_step_s: float = MAX_STEP_S) -> float:
-    """The detector view's jitter statistic of a series of e (px) at capture times (s): the robust
-    sd (:func:`lib.study.detector_view.robust_sd`) of e_k - (e_(k-1) + e_(k+1)) / 2 over
-    consecutive samples at most ``max_step_s`` apart (nan with fewer than 3)."""
-    e, t = np.asarray(e_px, float), np.asarray(stamps_s, float)
-    if len(e) != len(t):
-        raise ConfigError(f"e_jitter: {len(e)} errors and {len(t)} stamps")
-    if len(e) < 3:
+    """The detector view's jitter statistic of a series of e (px) at capture times (s):
+    :func:`lib.study.realstats.frame_jitter` (the robust sd of e_k - (e_(k-1) + e_(k+1)) / 2 over
+    consecutive samples at most ``max_step_s`` apart), nan with fewer than 3 samples."""
+    if len(e_px) != len(stamps_s):
+        raise ConfigError(f"e_jitter: {len(e_px)} errors and {len(stamps_s)} stamps")
+    if len(e_px) < 3:
         return float("nan")
-    dt = np.diff(t)
-    ok = (dt[:-1] <= max_step_s) & (dt[1:] <= max_step_s)
-    return robust_sd((e[1:-1] - (e[:-2] + e[2:]) / 2)[ok])   # nan terms (no line) drop out
+    return frame_jitter(e_px, stamps_s, max_step_s)   # nan terms (no line) drop out
 
 
 def noise_run(sigma_px: float, seconds: float = 40.0, seed: int = 0, direction: str = "ccw",

@@ -318,25 +318,30 @@ def label_spectra(real: dict, sim: dict):
     kinds = [k for k in ("pd", "person") if k in real or k in sim]
     fig, axes = plt.subplots(1, len(kinds), figsize=(5.6 * len(kinds), 3.8), squeeze=False)
     for ax, kind in zip(axes[0], kinds):
-        spec = spectrum_or_none([real[kind]]) if kind in real else None
-        if spec is not None:
-            ax.semilogy(spec["freq_hz"][1:], spec["psd_rad2_per_hz"][1:], "k.-", lw=1.2,
-                        label="real")
         name, runs = sim.get(kind, ("", []))
-        spec = spectrum_or_none(runs)
-        if spec is not None:
-            ax.semilogy(spec["freq_hz"][1:], spec["psd_rad2_per_hz"][1:], ".-", color="tab:red",
-                        lw=1.2, label=f"simulated ({name})")
+        spectrum_panel(ax, [("real", [real[kind]] if kind in real else [], "k"),
+                            (f"simulated ({name})", runs, "tab:red")])
         ax.set_title(EXPERT_TITLES[kind])
-        ax.set_xlabel("frequency (Hz)")
-        ax.set_ylabel("label power density (rad²/Hz)")
-        ax.grid(alpha=0.3, which="both")
-        if ax.lines:
-            ax.legend(fontsize=8)
-        else:
-            ax.text(0.5, 0.5, "runs shorter than one segment", transform=ax.transAxes, ha="center")
     fig.tight_layout()
     return fig
+
+
+def spectrum_panel(ax, curves) -> None:
+    """Label power spectra (:func:`lib.study.spectra.label_spectrum`) on ``ax``, log scale:
+    ``curves`` = [(legend label, [(stamps s, labels rad), ...], colour)]; sources shorter than one
+    Welch segment are left out (a note says so when none is left)."""
+    for name, runs, colour in curves:
+        spec = spectrum_or_none(runs)
+        if spec is not None:
+            ax.semilogy(spec["freq_hz"][1:], spec["psd_rad2_per_hz"][1:], ".-", color=colour, lw=1.2,
+                        label=name)
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel("label power density (rad²/Hz)")
+    ax.grid(alpha=0.3, which="both")
+    if ax.lines:
+        ax.legend(fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "runs shorter than one segment", transform=ax.transAxes, ha="center")
 
 
 def detector_noise(rows: list[dict], real: dict | None = None, real_jitter_px: float | None = None,
@@ -374,22 +379,10 @@ def detector_noise(rows: list[dict], real: dict | None = None, real_jitter_px: f
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
-    ax = axes[2]
     curves = [("real PD run", [real_labels] if real_labels is not None else [], "k")]
     curves += [(f"simulated, σ {r['sigma_px']:g} px", r["runs"], "tab:red") for r in sweep[:1]]
     curves += [(f"matched, σ {r['sigma_px']:.2f} px", r["runs"], "tab:blue") for r in matched]
-    for name, runs, colour in curves:
-        spec = spectrum_or_none(runs)
-        if spec is not None:
-            ax.semilogy(spec["freq_hz"][1:], spec["psd_rad2_per_hz"][1:], ".-", color=colour, lw=1.1,
-                        label=name)
-    ax.set_xlabel("frequency (Hz)")
-    ax.set_ylabel("label power density (rad²/Hz)")
-    ax.grid(alpha=0.3, which="both")
-    if ax.lines:
-        ax.legend(fontsize=7)
-    else:
-        ax.text(0.5, 0.5, "runs shorter than one segment", transform=ax.transAxes, ha="center")
+    spectrum_panel(axes[2], curves)
     fig.suptitle("the PD with white noise on its detector's error, paper track, 0.6 m/s, real timing")
     fig.tight_layout()
     return fig
