@@ -81,7 +81,12 @@ class NoisyPD(PDController):
         """Forget the past and restart the noise stream."""
         super().reset()
         self._rng = config.make_rng(self.seed, "detector-noise")
-        self.t_s, self.e_frame_px, self.noise_px, self.e_used_px, self.e_kept_px = [], [], [], [], []
+        self.t_s, self.e_frame_px, self.noise_px, self.e_kept_px = [], [], [], []
+
+    @property
+    def e_used_px(self) -> list[float]:
+        """The e the PD law received per found frame: the frame's own e plus the noise, px."""
+        return [e + n for e, n in zip(self.e_frame_px, self.noise_px)]
 
     def __call__(self, obs) -> float:
         self._t = float(obs.t)
@@ -97,7 +102,6 @@ class NoisyPD(PDController):
             self.t_s.append(getattr(self, "_t", float("nan")))
             self.e_frame_px.append(float(det.error_px))
             self.noise_px.append(noise)
-            self.e_used_px.append(e)
             if self.stored:
                 kept = detect_line(real_to_frame(real_format(frame_bgr[None])[0]))
                 self.e_kept_px.append(float(kept.error_px) if kept.found else float("nan"))

@@ -35,7 +35,7 @@ from lib.control.lane import real_to_frame
 from lib.data.real import read_real_folder
 from lib.data.sources import load_logs
 from lib.errors import ConfigError, one_line
-from lib.study.detector_view import MAX_STEP_S, contour_features, view_stats
+from lib.study.detector_view import MAX_STEP_S, contour_features, robust_sd
 from lib.study.format_study import real_format
 from lib.study.realstats import frame_flicker
 from lib.study.recording import ensure_datasets
@@ -94,14 +94,15 @@ def _corr(a: np.ndarray, b: np.ndarray) -> float:
 def signature(crops, stamps_s) -> dict:
     """The detector's signature on 224x224 crops in time order (stamps in s): ``e_jitter_px``,
     ``top_row``, ``top_row_jitter_px``, ``tape_s_jitter``, and the correlations ``r_centre310_350``,
-    ``r_e_top``, ``r_e_centre350`` of the second differences (module docstring)."""
-    frames = [real_to_frame(c) for c in crops]
-    view = view_stats(frames, stamps_s)
-    feats = [contour_features(f) for f in frames]
+    ``r_e_top``, ``r_e_centre350`` of the second differences (module docstring). The jitters and
+    the median top row are :func:`lib.study.detector_view.view_stats`'s, from the same features."""
+    feats = [contour_features(real_to_frame(c)) for c in crops]   # once per frame: the costly part
     d = {k: _second_differences([f[k] for f in feats], stamps_s)
          for k in ("e_px", "top_row", "centre310_px", "centre350_px")}
-    return {"frames": len(crops), "e_jitter_px": view["e_px_jitter"], "top_row": view["top_row"],
-            "top_row_jitter_px": view["top_row_jitter"],
+    top = np.array([f["top_row"] for f in feats], float)
+    return {"frames": len(crops), "e_jitter_px": robust_sd(d["e_px"]),
+            "top_row": float(np.nanmedian(top)) if np.isfinite(top).any() else float("nan"),
+            "top_row_jitter_px": robust_sd(d["top_row"]),
             "tape_s_jitter": frame_flicker(crops, stamps_s)["tape_s_jitter"],
             "r_centre310_350": _corr(d["centre310_px"], d["centre350_px"]),
             "r_e_top": _corr(d["e_px"], d["top_row"]), "r_e_centre350": _corr(d["e_px"], d["centre350_px"])}
