@@ -266,3 +266,10 @@ def thread_counts(_job=None) -> tuple[int, int]:
     import torch
 
     return cv2.getNumThreads(), torch.get_num_threads()
+
+
+def worker_pid(_job=None) -> int:
+    """The process id of the process that runs it (a job for executor tests)."""
+    import os
+
+    return os.getpid()

@@ -60,3 +60,73 @@ def test_local_workers_run_one_thread_each_and_the_caller_keeps_its_own():
     finally:
         cv2.setNumThreads(before[0])
         torch.set_num_threads(before[1])
+
+
+def test_the_local_pool_is_kept_between_calls_and_restarted_when_its_start_differs(monkeypatch):
+    from helpers import worker_pid
+
+    executor.shutdown_pool()
+    first = set(executor.map_jobs(worker_pid, range(6), workers=2, progress=False))
+    assert executor.map_jobs(worker_pid, [0], workers=2, progress=False) == [worker_pid()]  # 1 job: here
+    assert set(executor.map_jobs(worker_pid, range(6), workers=2, progress=False)) <= first
+    monkeypatch.setenv("RACECAR_PROFILE", "smoke")      # what a worker read at its start
+    second = set(executor.map_jobs(worker_pid, range(6), workers=2, progress=False))
+    assert not second & first
+    executor.shutdown_pool()
+    assert not set(executor.map_jobs(worker_pid, range(6), workers=2, progress=False)) & second
+    executor.shutdown_pool()
+
+
+def test_a_failing_job_drops_the_kept_pool():
+    from helpers import worker_pid
+
+    executor.shutdown_pool()
+    before = set(executor.map_jobs(worker_pid, range(4), workers=2, progress=False))
+    with pytest.raises(TypeError):
+        executor.map_jobs(abs, ["not a number", 1, 2], workers=2, progress=False)
+    assert executor._POOL["pool"] is None
+    assert not set(executor.map_jobs(worker_pid, range(4), workers=2, progress=False)) & before
+    executor.shutdown_pool()
+
+
+def test_kept_workers_end_when_the_process_that_started_them_is_killed(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = tmp_path / "start_pool.py"
+    script.write_text(
+        "import sys, time\n"
+        f"sys.path.insert(0, {str(config.ROOT / 'tests')!r})\n"
+        "from lib.study import executor\n"
+        "from helpers import worker_pid\n"
+        "if __name__ == '__main__':\n"
+        "    pids = set(executor.map_jobs(worker_pid, range(4), workers=2, progress=False))\n"
+        "    print(' '.join(map(str, sorted(pids))), flush=True)\n"
+        "    time.sleep(120)\n")
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True,
+                            cwd=config.ROOT)
+    try:
+        pids = [int(p) for p in proc.stdout.readline().split()]
+        assert pids and proc.pid not in pids
+        assert all(_alive(p) for p in pids)
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)        # no atexit: the workers' own watch must act
+        proc.wait()
+    deadline = time.monotonic() + 30.0
+    while any(_alive(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.5)
+    assert not any(_alive(p) for p in pids)
+
+
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` is a live (not zombie) process."""
+    from pathlib import Path
+
+    stat = Path(f"/proc/{pid}/stat")
+    try:
+        return stat.read_text().split(")")[-1].split()[0] != "Z"
+    except OSError:
+        return False

@@ -360,6 +360,32 @@ def test_policy_latency_ms(tmp_path):
     assert timing.policy_latency_ms(ckpt, n=12, track="oval", threads=1, use_cache=False)["threads"] == 1
 
 
+def test_a_kept_model_policy_drives_as_a_new_one(tmp_path):
+    torch.manual_seed(0)
+    model = build_model("cnn_lstm", variant="stacked", input_hw=[33, 100]).eval()
+    pre = {"input_hw": [33, 100], "mean": [100.0, 110.0, 120.0], "std": [60.0, 60.0, 60.0],
+           "seq_len": model.seq_len}
+    ckpt = save_checkpoint(tmp_path / "m.pt", model, model_name="cnn_lstm", model_cfg=model.cfg,
+                           preprocess=pre)
+    spec, cond = f"model:{ckpt}", grids.Condition(0.6, "ccw", 0.0, "constant")
+
+    def drive():
+        r = grids.run_one(spec, cond, track="oval", laps=1)
+        return r.summary["frames"], np.asarray(r.trace["steer_cmd"]).tobytes()
+
+    grids._POLICIES.clear()
+    fresh = drive()
+    kept = grids.build_controller(spec, None, 0, 0.6)
+    assert grids.build_controller(spec, None, 0, 0.6) is kept       # built once per process
+    assert drive() == fresh                                          # and reset for every run
+    with torch.no_grad():
+        model.fc.bias += 0.05
+    save_checkpoint(ckpt, model, model_name="cnn_lstm", model_cfg=model.cfg, preprocess=pre)
+    assert grids.build_controller(spec, None, 0, 0.6) is not kept   # a rewritten file: rebuilt
+    assert drive() != fresh
+    grids._POLICIES.clear()
+
+
 def test_grid_cache_file_name_is_safe_for_any_label(tmp_path, monkeypatch):
     monkeypatch.setenv("RACECAR_WORKDIR", str(tmp_path))
     path = grids._grid_path("PD (paper's /Ts)", config.PROFILES["smoke"])

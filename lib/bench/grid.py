@@ -2,19 +2,23 @@
 
 The grid: the authors' PD (camera, detector, 30 + 20 ms delay) on the paper track, 3 laps,
 both directions, 4 starts, both speeds: 16 independent runs. Goal: 2 workers >= 1.7x faster
-than 1 on 2 cores, with the same rows bit for bit (wall time aside).
+than 1 on 2 cores, with the same rows bit for bit (wall time aside). Then eight small grids
+(two 1-lap runs each), with the local pool's workers started afresh for each grid against kept
+between them (:func:`lib.study.executor.local_pool`), same rows.
 """
 from __future__ import annotations
 
 import time
 
 from lib import config
-from lib.study import grids
+from lib.study import executor, grids
 
 LAPS = 3
 """Laps per run (the headline grid's length: long enough that starting the workers is small)."""
 GOAL_SPEEDUP = 1.7
 """Speed-up of 2 workers over 1 that the grid should reach on 2 cores."""
+SMALL_GRIDS = 8
+"""Grids of the second part (two short runs each): what starting the workers costs each time."""
 
 
 def _grid(workers: int, conds) -> tuple[list[dict], float]:
@@ -25,6 +29,23 @@ def _grid(workers: int, conds) -> tuple[list[dict], float]:
     for r in rows:
         r.pop("wall_time_s")
     return rows, wall
+
+
+def _small_grids(conds, keep: bool) -> tuple[list[list[dict]], float]:
+    """:data:`SMALL_GRIDS` grids of two 1-lap runs each on 2 workers, as a notebook's short
+    evaluations call them: with the workers kept between grids, or started afresh for each."""
+    executor.shutdown_pool()
+    out, t0 = [], time.perf_counter()
+    for i in range(SMALL_GRIDS):
+        rows = grids.closed_loop_grid("pd", "bench", conds[2 * i % len(conds):][:2] or conds[:2],
+                                      config.PROFILES["smoke"], laps=1, workers=2,
+                                      use_cache=False, progress=False)
+        out.append([{k: v for k, v in r.items() if k != "wall_time_s"} for r in rows])
+        if not keep:
+            executor.shutdown_pool()
+    wall = time.perf_counter() - t0
+    executor.shutdown_pool()
+    return out, wall
 
 
 def main(args) -> int:
@@ -39,4 +60,11 @@ def main(args) -> int:
     print(f"  2 workers  {t2:7.1f} s   speed-up {t1 / t2:.2f}x "
           f"({'meets' if t1 / t2 >= GOAL_SPEEDUP else 'misses'} the {GOAL_SPEEDUP}x goal)")
     print(f"  rows identical: {same}")
-    return 0 if same else 1
+    fresh, tf = _small_grids(conds, keep=False)
+    kept, tk = _small_grids(conds, keep=True)
+    same_small = fresh == kept
+    print(f"bench grid: {SMALL_GRIDS} small grids of 2 PD runs of 1 lap, 2 workers")
+    print(f"  workers started for each grid  {tf:7.1f} s")
+    print(f"  workers kept between grids     {tk:7.1f} s   {tf / tk:.2f}x")
+    print(f"  rows identical: {same_small}")
+    return 0 if same and same_small else 1

@@ -5,10 +5,18 @@ so the engine changes only the wall time, never a result: the same jobs give the
 bit for bit, serially, in a local pool or on a cluster. Set ``RACECAR_DASK_SCHEDULER`` to a
 scheduler address (``tcp://host:8786``) to spread a sweep over a lab's machines; each worker
 must have this repository installed (``pip install -e .``) and the same data under its work dir.
+
+The local pool is started on first use and kept for the next grid (:func:`local_pool`): a
+spawned worker takes seconds to import torch and OpenCV and to build its first track's camera,
+which a notebook's many small grids would otherwise pay each time. The workers keep the code
+they imported; after editing ``lib`` in a running session, call :func:`shutdown_pool`.
 """
 from __future__ import annotations
 
+import atexit
 import os
+import threading
+import time
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 from typing import Callable, Sequence
@@ -18,6 +26,8 @@ from lib.progress import tqdm
 
 SCHEDULER_ENV = "RACECAR_DASK_SCHEDULER"
 """Environment variable naming a Dask scheduler address; unset = a local process pool."""
+_POOL: dict = {"key": None, "pool": None}
+"""The kept local pool and what it was started with (:func:`local_pool`)."""
 
 
 def dask_client(address: str | None = None, timeout_s: float = 10.0):
@@ -50,6 +60,51 @@ def one_thread() -> tuple[int, int]:
     return before
 
 
+def _pool_key(workers: int) -> tuple:
+    """What a spawned worker took from this process when it started: the number of workers,
+    the working directory and the ``RACECAR_*`` variables (profile, work dir, real data)."""
+    return (int(workers), os.getcwd(),
+            tuple(sorted((k, v) for k, v in os.environ.items() if k.startswith("RACECAR_"))))
+
+
+def local_pool(workers: int) -> ProcessPoolExecutor:
+    """The kept pool of ``workers`` spawned processes, each with one thread (:func:`one_thread`):
+    started on first use and reused by later calls; replaced when ``workers``, the working
+    directory or a ``RACECAR_*`` variable differ from its start (:func:`_pool_key`); shut down
+    at exit (or by :func:`shutdown_pool`)."""
+    key = _pool_key(workers)
+    if _POOL["pool"] is None or _POOL["key"] != key:
+        shutdown_pool()
+        _POOL.update(key=key, pool=ProcessPoolExecutor(
+            max_workers=workers, mp_context=get_context("spawn"), initializer=_worker_start,
+            initargs=(os.getpid(),)))
+    return _POOL["pool"]
+
+
+def _worker_start(parent_pid: int) -> None:
+    """A kept worker's start: one thread (:func:`one_thread`), and a watch that ends it when
+    the process that started it has gone (a killed kernel would leave idle workers behind)."""
+    one_thread()
+    threading.Thread(target=_exit_with_parent, args=(parent_pid,), daemon=True).start()
+
+
+def _exit_with_parent(parent_pid: int, every_s: float = 2.0) -> None:
+    while os.getppid() == parent_pid:
+        time.sleep(every_s)
+    os._exit(0)
+
+
+def shutdown_pool(cancel: bool = False) -> None:
+    """Stop the kept pool's workers (the next grid starts new ones); ``cancel``: drop the jobs
+    not yet started instead of waiting for them."""
+    pool, _POOL["pool"], _POOL["key"] = _POOL["pool"], None, None
+    if pool is not None:
+        pool.shutdown(wait=True, cancel_futures=cancel)
+
+
+atexit.register(shutdown_pool, True)
+
+
 def _restore_threads(before: tuple[int, int]) -> None:
     import cv2
     import torch
@@ -64,7 +119,8 @@ def map_jobs(fn: Callable, jobs: Sequence, workers: int = 2, client=None, desc: 
 
     client: a ``dask.distributed.Client`` (e.g. on a ``LocalCluster``) — else the scheduler of
     ``$RACECAR_DASK_SCHEDULER`` — else ``workers`` spawned local processes (1 = in this process),
-    each with one OpenCV and one torch thread (:func:`one_thread`): ``workers`` cores.
+    each with one OpenCV and one torch thread (:func:`one_thread`): ``workers`` cores, kept
+    for the next call (:func:`local_pool`).
     ``fn`` must be importable by name (a module-level function) for the pools.
     """
     jobs = list(jobs)
@@ -83,13 +139,16 @@ def map_jobs(fn: Callable, jobs: Sequence, workers: int = 2, client=None, desc: 
                 bar.update()
             return results
         if workers > 1 and len(jobs) > 1:
-            with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
-                                     initializer=one_thread) as pool:
+            pool = local_pool(workers)
+            try:
                 results = []
                 for r in pool.map(fn, jobs):
                     results.append(r)
                     bar.update()
                 return results
+            except BaseException:   # a job's error, a dead worker or an interrupt: the pool
+                shutdown_pool(cancel=True)   # starts afresh, its queued jobs dropped
+                raise
         results, before = [], one_thread()
         try:
             for job in jobs:

@@ -6,6 +6,7 @@ decides it, so notebook 04 can put all controllers in one table without re-runni
 """
 from __future__ import annotations
 
+import collections
 import itertools
 import json
 import re
@@ -18,6 +19,7 @@ from lib import cache, config
 from lib.config import Profile, get_profile
 from lib.control import make_controller
 from lib.control.pd import PDController
+from lib.control.policy import ModelPolicy
 from lib.io import file_digest
 from lib.sim.trackgen import resolve_track
 from lib.sim.world import delay_substeps, run_closed_loop
@@ -57,14 +59,42 @@ def conditions(profile: Profile | None = None, speeds=config.SPEEDS, directions=
             for v, d, s, li in itertools.product(speeds, directions, starts, lightings)]
 
 
+_POLICIES: collections.OrderedDict = collections.OrderedDict()
+"""This process's model policies of the last few checkpoints, by (path, mtime, size)."""
+KEPT_POLICIES = 4
+"""How many model policies a process keeps (a ResNet-18 and its onnxruntime session: ~100 MB)."""
+
+
+def _model_policy(spec: str) -> ModelPolicy:
+    """The policy of ``model:PATH``, built once per process and checkpoint file.
+
+    Building one (load, export to onnxruntime) takes most of a second, about a tenth of a short
+    run; :func:`run_closed_loop` resets it (frame buffer, timings) at the start of every run, so
+    a reused policy drives exactly as a new one. A rewritten file (another mtime or size) is
+    built afresh."""
+    path = Path(spec[len("model:"):].strip())
+    st = path.stat()
+    key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    if key not in _POLICIES:
+        _POLICIES[key] = make_controller(spec)
+        while len(_POLICIES) > KEPT_POLICIES:
+            _POLICIES.popitem(last=False)
+    _POLICIES.move_to_end(key)
+    return _POLICIES[key]
+
+
 def build_controller(spec, track, seed: int, speed: float):
-    """A controller from ``spec``: a string for :func:`lib.control.make_controller`, or
+    """A controller from ``spec``: a string for :func:`lib.control.make_controller` (a model
+    checkpoint's policy is kept for this process's next run, :func:`_model_policy`), or
     ``("pd", {"kp": ..., "kd": ...})`` for a PD with other gains."""
     if isinstance(spec, (tuple, list)):
         kind, kwargs = spec
         if kind != "pd":
             raise ValueError(f"unknown controller tuple kind {kind!r}")
         return PDController(**kwargs)
+    if isinstance(spec, str) and spec.strip().startswith("model:") and \
+            Path(spec.strip()[len("model:"):].strip()).is_file():
+        return _model_policy(spec.strip())
     return make_controller(spec, track=track, seed=seed, speed=speed)
 
 
