@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from lib import config
-from lib.control.pd import PDController
+from lib.control.pd import PDController, pd_step
 from lib.errors import ConfigError
 from lib.sim.camera import camera_views
 from lib.sim.world import Observation
@@ -36,7 +36,13 @@ def test_noise_is_seeded_and_changes_the_commands():
     _commands(ctrl, frames)
     noise = np.array(ctrl.e_used_px) - np.array(ctrl.e_frame_px)
     assert len(noise) == len(frames) and np.all(noise != 0) and ctrl.t_s[1] == pytest.approx(0.04)
-    assert np.allclose(noise, ctrl.noise_px) and ctrl.e_kept_px == []       # stored=False
+    assert ctrl.e_kept_px == []                                            # stored=False
+    # the commands are the PD law on the e it received (the frame's e plus the noise)
+    e_prev, expect = 0.0, []
+    for e in ctrl.e_used_px:
+        expect.append(pd_step(e, e_prev, ctrl.kp, ctrl.kd, ctrl.literal_ts, limit=ctrl.limit))
+        e_prev = e
+    assert np.allclose(_commands(dn.NoisyPD(3.0, seed=1), frames), expect)
 
 
 def test_stored_format_is_measured_alongside():

@@ -74,3 +74,11 @@ def test_cli_bad_frames_is_one_line(capsys):
     assert dp._cli(["--frames", "1"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: --frames 1") and err.count("\n") == 1
+
+
+def test_signature_needs_three_frames_with_a_stamp_each(frame):
+    crops = dp.disturbed_crops(np.stack([frame] * 3), None)
+    with pytest.raises(ConfigError, match="signature: 2 frames and 2 stamps"):
+        dp.signature(crops[:2], [0.0, 0.04])
+    with pytest.raises(ConfigError, match="signature: 3 frames and 2 stamps"):
+        dp.signature(crops, [0.0, 0.04])

@@ -62,18 +62,54 @@ def test_local_workers_run_one_thread_each_and_the_caller_keeps_its_own():
         torch.set_num_threads(before[1])
 
 
-def test_the_local_pool_is_kept_between_calls_and_restarted_when_its_start_differs(monkeypatch):
+def test_the_local_pool_is_kept_between_calls_and_restarted_when_its_start_differs(monkeypatch, tmp_path):
     from helpers import worker_pid
 
     executor.shutdown_pool()
+
+    def pool_pids():
+        return set(executor._POOL["pool"]._processes)
+
     first = set(executor.map_jobs(worker_pid, range(6), workers=2, progress=False))
+    pool, pids = executor._POOL["pool"], pool_pids()
+    assert first <= pids
     assert executor.map_jobs(worker_pid, [0], workers=2, progress=False) == [worker_pid()]  # 1 job: here
-    assert set(executor.map_jobs(worker_pid, range(6), workers=2, progress=False)) <= first
+    assert set(executor.map_jobs(worker_pid, range(6), workers=2, progress=False)) <= pool_pids()
+    assert executor._POOL["pool"] is pool and pids <= pool_pids()           # the same workers
     monkeypatch.setenv("RACECAR_PROFILE", "smoke")      # what a worker read at its start
     second = set(executor.map_jobs(worker_pid, range(6), workers=2, progress=False))
-    assert not second & first
+    assert executor._POOL["pool"] is not pool and not second & pids
+    pool, pids = executor._POOL["pool"], pool_pids()
+    monkeypatch.chdir(tmp_path)                          # another working directory
+    assert not set(executor.map_jobs(worker_pid, range(6), workers=2, progress=False)) & pids
+    pool = executor._POOL["pool"]
+    key = executor._POOL["key"]
+    stamp = executor._lib_stamp()
+    executor._POOL["key"] = (*key[:3], stamp[:-1])      # as if a file of lib had changed
+    executor.map_jobs(worker_pid, range(2), workers=2, progress=False)
+    assert executor._POOL["pool"] is not pool and executor._POOL["key"][3] == stamp
     executor.shutdown_pool()
-    assert not set(executor.map_jobs(worker_pid, range(6), workers=2, progress=False)) & second
+    assert executor._POOL["pool"] is None
+
+
+def test_a_pool_whose_worker_died_is_replaced():
+    import os
+    import signal
+    import time
+
+    from helpers import worker_pid
+
+    executor.shutdown_pool()
+    executor.map_jobs(worker_pid, range(4), workers=2, progress=False)
+    pool = executor._POOL["pool"]
+    for pid in list(pool._processes):
+        os.kill(pid, signal.SIGKILL)
+    deadline = time.monotonic() + 30.0
+    while not getattr(pool, "_broken", False) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert pool._broken
+    assert len(executor.map_jobs(worker_pid, range(4), workers=2, progress=False)) == 4
+    assert executor._POOL["pool"] is not pool
     executor.shutdown_pool()
 
 
@@ -91,6 +127,7 @@ def test_a_failing_job_drops_the_kept_pool():
 
 def test_kept_workers_end_when_the_process_that_started_them_is_killed(tmp_path):
     import os
+    import select
     import signal
     import subprocess
     import sys
@@ -103,12 +140,15 @@ def test_kept_workers_end_when_the_process_that_started_them_is_killed(tmp_path)
         "from lib.study import executor\n"
         "from helpers import worker_pid\n"
         "if __name__ == '__main__':\n"
-        "    pids = set(executor.map_jobs(worker_pid, range(4), workers=2, progress=False))\n"
+        "    executor.map_jobs(worker_pid, range(4), workers=2, progress=False)\n"
+        "    pids = executor._POOL['pool']._processes\n"
         "    print(' '.join(map(str, sorted(pids))), flush=True)\n"
         "    time.sleep(120)\n")
     proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True,
                             cwd=config.ROOT)
     try:
+        ready, _, _ = select.select([proc.stdout], [], [], 120.0)
+        assert ready, "the script printed no worker pids within 120 s"
         pids = [int(p) for p in proc.stdout.readline().split()]
         assert pids and proc.pid not in pids
         assert all(_alive(p) for p in pids)

@@ -386,6 +386,23 @@ def test_a_kept_model_policy_drives_as_a_new_one(tmp_path):
     grids._POLICIES.clear()
 
 
+def test_a_model_expert_riding_along_is_not_the_learner_itself(tmp_path):
+    from lib.study import diagnosis
+
+    torch.manual_seed(0)
+    model = build_model("cnn_lstm", variant="stacked", input_hw=[33, 100]).eval()
+    pre = {"input_hw": [33, 100], "mean": [100.0, 110.0, 120.0], "std": [60.0, 60.0, 60.0],
+           "seq_len": model.seq_len}
+    ckpt = save_checkpoint(tmp_path / "m.pt", model, model_name="cnn_lstm", model_cfg=model.cfg,
+                           preprocess=pre)
+    spec = f"model:{ckpt}"
+    res = diagnosis.shadow_expert(spec, grids.Condition(0.6, "ccw", 0.0, "constant"), expert=spec,
+                                  track="oval")
+    # one policy object would see every frame twice (its frame buffer): the two would differ
+    assert len(res["learner"]) > 3 and np.array_equal(res["learner"], res["expert"])
+    grids._POLICIES.clear()
+
+
 def test_grid_cache_file_name_is_safe_for_any_label(tmp_path, monkeypatch):
     monkeypatch.setenv("RACECAR_WORKDIR", str(tmp_path))
     path = grids._grid_path("PD (paper's /Ts)", config.PROFILES["smoke"])

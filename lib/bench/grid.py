@@ -37,7 +37,8 @@ def _small_grids(conds, keep: bool) -> tuple[list[list[dict]], float]:
     executor.shutdown_pool()
     out, t0 = [], time.perf_counter()
     for i in range(SMALL_GRIDS):
-        rows = grids.closed_loop_grid("pd", "bench", conds[2 * i % len(conds):][:2] or conds[:2],
+        pair = [conds[(2 * i) % len(conds)], conds[(2 * i + 1) % len(conds)]]   # two jobs: the pool
+        rows = grids.closed_loop_grid("pd", "bench", pair,
                                       config.PROFILES["smoke"], laps=1, workers=2,
                                       use_cache=False, progress=False)
         out.append([{k: v for k, v in r.items() if k != "wall_time_s"} for r in rows])

@@ -48,7 +48,7 @@ def shadow_expert(spec, cond: Condition, expert="pd", track: str = "paper", laps
     """
     trk = load_track(track)
     learner = build_controller(spec, trk, seed, cond.speed)
-    teacher = build_controller(expert, trk, seed, cond.speed)
+    teacher = build_controller(expert, trk, seed, cond.speed, keep=False)   # never the learner itself
     rows = []
 
     def both(obs):

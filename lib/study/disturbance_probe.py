@@ -96,6 +96,9 @@ def signature(crops, stamps_s) -> dict:
     ``top_row``, ``top_row_jitter_px``, ``tape_s_jitter``, and the correlations ``r_centre310_350``,
     ``r_e_top``, ``r_e_centre350`` of the second differences (module docstring). The jitters and
     the median top row are :func:`lib.study.detector_view.view_stats`'s, from the same features."""
+    if len(crops) < 3 or len(stamps_s) != len(crops):
+        raise ConfigError(f"signature: {len(crops)} frames and {len(stamps_s)} stamps: need at "
+                          "least 3 frames, one stamp each")
     feats = [contour_features(real_to_frame(c)) for c in crops]   # once per frame: the costly part
     d = {k: _second_differences([f[k] for f in feats], stamps_s)
          for k in ("e_px", "top_row", "centre310_px", "centre350_px")}

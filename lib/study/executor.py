@@ -9,7 +9,8 @@ must have this repository installed (``pip install -e .``) and the same data und
 The local pool is started on first use and kept for the next grid (:func:`local_pool`): a
 spawned worker takes seconds to import torch and OpenCV and to build its first track's camera,
 which a notebook's many small grids would otherwise pay each time. The workers keep the code
-they imported; after editing ``lib`` in a running session, call :func:`shutdown_pool`.
+they imported, so the pool is replaced when a file of ``lib`` changes (and when the working
+directory or a ``RACECAR_*`` variable does); :func:`shutdown_pool` stops it by hand.
 """
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
+from pathlib import Path
 from typing import Callable, Sequence
 
 from lib.errors import ConfigError
@@ -60,20 +62,33 @@ def one_thread() -> tuple[int, int]:
     return before
 
 
+def _lib_stamp() -> tuple:
+    """The ``.py`` and ``.json`` files of ``lib/`` with their modification times and sizes: a
+    worker runs the code (and the calibration) it imported, so an edit must start new ones."""
+    root = Path(__file__).resolve().parents[1]
+    return tuple((str(p.relative_to(root)), st.st_mtime_ns, st.st_size)
+                 for p in sorted(root.rglob("*")) if p.suffix in (".py", ".json")
+                 for st in (p.stat(),))
+
+
 def _pool_key(workers: int) -> tuple:
     """What a spawned worker took from this process when it started: the number of workers,
-    the working directory and the ``RACECAR_*`` variables (profile, work dir, real data)."""
+    the working directory, the ``RACECAR_*`` variables (profile, work dir, real data) and the
+    state of ``lib``'s files (:func:`_lib_stamp`)."""
     return (int(workers), os.getcwd(),
-            tuple(sorted((k, v) for k, v in os.environ.items() if k.startswith("RACECAR_"))))
+            tuple(sorted((k, v) for k, v in os.environ.items() if k.startswith("RACECAR_"))),
+            _lib_stamp())
 
 
 def local_pool(workers: int) -> ProcessPoolExecutor:
     """The kept pool of ``workers`` spawned processes, each with one thread (:func:`one_thread`):
     started on first use and reused by later calls; replaced when ``workers``, the working
-    directory or a ``RACECAR_*`` variable differ from its start (:func:`_pool_key`); shut down
-    at exit (or by :func:`shutdown_pool`)."""
+    directory, a ``RACECAR_*`` variable or a file of ``lib`` differ from its start
+    (:func:`_pool_key`), or when a worker has died since; shut down at exit (or by
+    :func:`shutdown_pool`)."""
     key = _pool_key(workers)
-    if _POOL["pool"] is None or _POOL["key"] != key:
+    pool = _POOL["pool"]
+    if pool is None or _POOL["key"] != key or getattr(pool, "_broken", False):
         shutdown_pool()
         _POOL.update(key=key, pool=ProcessPoolExecutor(
             max_workers=workers, mp_context=get_context("spawn"), initializer=_worker_start,
@@ -89,6 +104,8 @@ def _worker_start(parent_pid: int) -> None:
 
 
 def _exit_with_parent(parent_pid: int, every_s: float = 2.0) -> None:
+    """End this process (``os._exit``) once its parent is no longer ``parent_pid``, checked every
+    ``every_s`` seconds."""
     while os.getppid() == parent_pid:
         time.sleep(every_s)
     os._exit(0)

@@ -60,7 +60,7 @@ def conditions(profile: Profile | None = None, speeds=config.SPEEDS, directions=
 
 
 _POLICIES: collections.OrderedDict = collections.OrderedDict()
-"""This process's model policies of the last few checkpoints, by (path, mtime, size)."""
+"""This process's model policies of the last few checkpoints, by (path, inode, mtime, ctime, size)."""
 KEPT_POLICIES = 4
 """How many model policies a process keeps (a ResNet-18 and its onnxruntime session: ~100 MB)."""
 
@@ -70,11 +70,11 @@ def _model_policy(spec: str) -> ModelPolicy:
 
     Building one (load, export to onnxruntime) takes most of a second, about a tenth of a short
     run; :func:`run_closed_loop` resets it (frame buffer, timings) at the start of every run, so
-    a reused policy drives exactly as a new one. A rewritten file (another mtime or size) is
-    built afresh."""
+    a reused policy drives exactly as a new one. A rewritten file (another inode, time or size)
+    is built afresh. Up to :data:`KEPT_POLICIES` stay in memory with the process."""
     path = Path(spec[len("model:"):].strip())
     st = path.stat()
-    key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    key = (str(path.resolve()), st.st_ino, st.st_mtime_ns, st.st_ctime_ns, st.st_size)
     if key not in _POLICIES:
         _POLICIES[key] = make_controller(spec)
         while len(_POLICIES) > KEPT_POLICIES:
@@ -83,16 +83,17 @@ def _model_policy(spec: str) -> ModelPolicy:
     return _POLICIES[key]
 
 
-def build_controller(spec, track, seed: int, speed: float):
+def build_controller(spec, track, seed: int, speed: float, keep: bool = True):
     """A controller from ``spec``: a string for :func:`lib.control.make_controller` (a model
-    checkpoint's policy is kept for this process's next run, :func:`_model_policy`), or
+    checkpoint's policy is kept for this process's next run, :func:`_model_policy`, unless
+    ``keep=False``: a second, separate object for the same checkpoint), or
     ``("pd", {"kp": ..., "kd": ...})`` for a PD with other gains."""
     if isinstance(spec, (tuple, list)):
         kind, kwargs = spec
         if kind != "pd":
             raise ValueError(f"unknown controller tuple kind {kind!r}")
         return PDController(**kwargs)
-    if isinstance(spec, str) and spec.strip().startswith("model:") and \
+    if keep and isinstance(spec, str) and spec.strip().startswith("model:") and \
             Path(spec.strip()[len("model:"):].strip()).is_file():
         return _model_policy(spec.strip())
     return make_controller(spec, track=track, seed=seed, speed=speed)
