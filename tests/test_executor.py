@@ -63,6 +63,8 @@ def test_local_workers_run_one_thread_each_and_the_caller_keeps_its_own():
 
 
 def test_the_local_pool_is_kept_between_calls_and_restarted_when_its_start_differs(monkeypatch, tmp_path):
+    import os
+
     from helpers import worker_pid
 
     executor.shutdown_pool()
@@ -76,7 +78,8 @@ def test_the_local_pool_is_kept_between_calls_and_restarted_when_its_start_diffe
     assert executor.map_jobs(worker_pid, [0], workers=2, progress=False) == [worker_pid()]  # 1 job: here
     assert set(executor.map_jobs(worker_pid, range(6), workers=2, progress=False)) <= pool_pids()
     assert executor._POOL["pool"] is pool and pids <= pool_pids()           # the same workers
-    monkeypatch.setenv("RACECAR_PROFILE", "smoke")      # what a worker read at its start
+    other = "paper" if os.environ.get("RACECAR_PROFILE") != "paper" else "smoke"
+    monkeypatch.setenv("RACECAR_PROFILE", other)        # what a worker read at its start
     second = set(executor.map_jobs(worker_pid, range(6), workers=2, progress=False))
     assert executor._POOL["pool"] is not pool and not second & pids
     pool, pids = executor._POOL["pool"], pool_pids()
