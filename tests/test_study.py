@@ -326,13 +326,20 @@ def test_camera_views_shapes():
     assert not np.array_equal(views["left"], views["right"])  # 0.12 m apart
 
 
-def test_policy_latency_ms(tmp_path):
+def _tiny_policy(tmp_path):
+    """A seeded, untrained stacked CNN-LSTM at 33x100 saved as ``tmp_path/m.pt``: (model,
+    preprocessing, checkpoint path)."""
     torch.manual_seed(0)
     model = build_model("cnn_lstm", variant="stacked", input_hw=[33, 100]).eval()
     pre = {"input_hw": [33, 100], "mean": [100.0, 110.0, 120.0], "std": [60.0, 60.0, 60.0],
            "seq_len": model.seq_len}
     ckpt = save_checkpoint(tmp_path / "m.pt", model, model_name="cnn_lstm", model_cfg=model.cfg,
                            preprocess=pre)
+    return model, pre, ckpt
+
+
+def test_policy_latency_ms(tmp_path):
+    model, pre, ckpt = _tiny_policy(tmp_path)
     before = torch.get_num_threads()
     lat = timing.policy_latency_ms(ckpt, n=12, track="oval", threads=1)
     assert torch.get_num_threads() == before  # restored
@@ -361,12 +368,7 @@ def test_policy_latency_ms(tmp_path):
 
 
 def test_a_kept_model_policy_drives_as_a_new_one(tmp_path):
-    torch.manual_seed(0)
-    model = build_model("cnn_lstm", variant="stacked", input_hw=[33, 100]).eval()
-    pre = {"input_hw": [33, 100], "mean": [100.0, 110.0, 120.0], "std": [60.0, 60.0, 60.0],
-           "seq_len": model.seq_len}
-    ckpt = save_checkpoint(tmp_path / "m.pt", model, model_name="cnn_lstm", model_cfg=model.cfg,
-                           preprocess=pre)
+    model, pre, ckpt = _tiny_policy(tmp_path)
     spec, cond = f"model:{ckpt}", grids.Condition(0.6, "ccw", 0.0, "constant")
 
     def drive():
@@ -389,12 +391,7 @@ def test_a_kept_model_policy_drives_as_a_new_one(tmp_path):
 def test_a_model_expert_riding_along_is_not_the_learner_itself(tmp_path):
     from lib.study import diagnosis
 
-    torch.manual_seed(0)
-    model = build_model("cnn_lstm", variant="stacked", input_hw=[33, 100]).eval()
-    pre = {"input_hw": [33, 100], "mean": [100.0, 110.0, 120.0], "std": [60.0, 60.0, 60.0],
-           "seq_len": model.seq_len}
-    ckpt = save_checkpoint(tmp_path / "m.pt", model, model_name="cnn_lstm", model_cfg=model.cfg,
-                           preprocess=pre)
+    model, pre, ckpt = _tiny_policy(tmp_path)
     spec = f"model:{ckpt}"
     res = diagnosis.shadow_expert(spec, grids.Condition(0.6, "ccw", 0.0, "constant"), expert=spec,
                                   track="oval")
