@@ -1,6 +1,14 @@
 """lib.study.executor: the same rows serially, in a local pool and on a 2-worker Dask cluster."""
 from __future__ import annotations
 
+import os
+import select
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
 import pytest
 
 from lib import config
@@ -63,8 +71,6 @@ def test_local_workers_run_one_thread_each_and_the_caller_keeps_its_own():
 
 
 def test_the_local_pool_is_kept_between_calls_and_restarted_when_its_start_differs(monkeypatch, tmp_path):
-    import os
-
     from helpers import worker_pid
 
     executor.shutdown_pool()
@@ -82,7 +88,7 @@ def test_the_local_pool_is_kept_between_calls_and_restarted_when_its_start_diffe
     monkeypatch.setenv("RACECAR_PROFILE", other)        # what a worker read at its start
     second = set(executor.map_jobs(worker_pid, range(6), workers=2, progress=False))
     assert executor._POOL["pool"] is not pool and not second & pids
-    pool, pids = executor._POOL["pool"], pool_pids()
+    pids = pool_pids()
     monkeypatch.chdir(tmp_path)                          # another working directory
     assert not set(executor.map_jobs(worker_pid, range(6), workers=2, progress=False)) & pids
     pool = executor._POOL["pool"]
@@ -96,10 +102,6 @@ def test_the_local_pool_is_kept_between_calls_and_restarted_when_its_start_diffe
 
 
 def test_a_pool_whose_worker_died_is_replaced():
-    import os
-    import signal
-    import time
-
     from helpers import worker_pid
 
     executor.shutdown_pool()
@@ -129,13 +131,6 @@ def test_a_failing_job_drops_the_kept_pool():
 
 
 def test_kept_workers_end_when_the_process_that_started_them_is_killed(tmp_path):
-    import os
-    import select
-    import signal
-    import subprocess
-    import sys
-    import time
-
     script = tmp_path / "start_pool.py"
     script.write_text(
         "import sys, time\n"
@@ -166,8 +161,6 @@ def test_kept_workers_end_when_the_process_that_started_them_is_killed(tmp_path)
 
 def _alive(pid: int) -> bool:
     """Whether ``pid`` is a live (not zombie) process."""
-    from pathlib import Path
-
     stat = Path(f"/proc/{pid}/stat")
     try:
         return stat.read_text().split(")")[-1].split()[0] != "Z"
