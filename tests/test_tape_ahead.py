@@ -109,6 +109,9 @@ def test_car_changes_rejects_values_out_of_range():
     with pytest.raises(ConfigError, match="servo_rate"):
         with ta.car_changes(servo_rate=float("nan")):
             pass
+    with pytest.raises(ConfigError, match="wander_rad"):
+        with ta.car_changes(wander_rad="much"):
+            pass
 
 
 def test_cli_bad_frames_is_one_line(capsys):
@@ -138,3 +141,26 @@ def test_detector_top_moves_the_roi_and_restores_it():
     with pytest.raises(ConfigError, match="top row"):
         with ta.detector_top(100):
             pass
+
+
+def test_the_committed_study_loads_and_draws(tmp_path):
+    study = ta.load_export()
+    assert study["command"].startswith("python -m lib.study.tape_ahead") and study["profile"]
+    rows = ta.table(study["rows"])
+    assert len(rows) == len(study["rows"]) and "r (label ~ κ)" in rows[0]
+    from lib.study import plots
+    ax = plots.tape_ahead(study["rows"]).axes[0]
+    assert "rad" in ax.get_ylabel() and ax.get_xlabel() and len(ax.lines) >= len(rows)
+    bad = tmp_path / "study.json"
+    bad.write_text('{"rows": [{"source": "x"}]}')
+    from lib.errors import DataError
+    with pytest.raises(DataError, match="malformed"):
+        ta.load_export(bad)
+
+
+def test_pitched_camera_undo():
+    undo = ta.pitched(4.57)
+    assert undo.geometry.pitch == pytest.approx(math.radians(4.57))
+    assert undo.geometry.horizon_row("left") == pytest.approx(152.0, abs=0.1)
+    with pytest.raises(ConfigError, match="pitch"):
+        ta.pitched(-1.0)

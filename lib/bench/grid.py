@@ -2,7 +2,9 @@
 
 The grid: the authors' PD (camera, detector, 30 + 20 ms delay) on the paper track, 3 laps,
 both directions, 4 starts, both speeds: 16 independent runs. Goal: 2 workers >= 1.7x faster
-than 1 on 2 cores, with the same rows bit for bit (wall time aside). Then eight small grids
+than 1 on 2 cores, with the same rows bit for bit (wall time aside); timed with the workers
+started inside the timing, and again on the workers kept from that grid (what every later grid
+of a notebook meets). Then eight small grids
 (two 1-lap runs each), with the local pool's workers started afresh for each grid against kept
 between them (:func:`lib.study.executor.local_pool`), same rows.
 """
@@ -54,12 +56,15 @@ def main(args) -> int:
     conds = grids.conditions(config.PROFILES["smoke"], starts=(0.0, 0.25, 0.5, 0.75),
                              lightings=("constant",))[:n]
     one, t1 = _grid(1, conds)
-    two, t2 = _grid(2, conds)
-    same = one == two
+    executor.shutdown_pool()
+    two, t2 = _grid(2, conds)             # the workers start inside the timing
+    warm, t2w = _grid(2, conds)           # the same grid again on the kept workers, as a notebook's next grid
+    same = one == two == warm
     print(f"bench grid: {len(conds)} PD runs of {LAPS} laps on the paper track")
-    print(f"  1 worker   {t1:7.1f} s")
-    print(f"  2 workers  {t2:7.1f} s   speed-up {t1 / t2:.2f}x "
-          f"({'meets' if t1 / t2 >= GOAL_SPEEDUP else 'misses'} the {GOAL_SPEEDUP}x goal)")
+    print(f"  1 worker (in this process)      {t1:7.1f} s")
+    for name, t in (("2 workers, started for the grid", t2), ("2 workers, kept from a grid before", t2w)):
+        print(f"  {name:34s}{t:7.1f} s   speed-up {t1 / t:.2f}x "
+              f"({'meets' if t1 / t >= GOAL_SPEEDUP else 'misses'} the {GOAL_SPEEDUP}x goal)")
     print(f"  rows identical: {same}")
     fresh, tf = _small_grids(conds, keep=False)
     kept, tk = _small_grids(conds, keep=True)

@@ -78,10 +78,12 @@ PROBES = ({"name": "as calibrated"},
           {"name": "servo lag 0.15 s, 2 rad/s", "servo_tau_s": 0.15, "servo_rate": 2.0},
           {"name": "wheel wander 0.05 rad, 1 s", "wander_rad": 0.05, "wander_tau_s": 1.0},
           {"name": "wheel wander 0.1 rad, 1 s", "wander_rad": 0.1, "wander_tau_s": 1.0},
-          {"name": "detector rows 288:360", "roi_top": 288})
-"""The changes :func:`probe_rows` records with: keyword arguments of :func:`car_changes`, and
-``roi_top`` for :func:`detector_top`. The offset is the real PD run's median label on straight
-tape; the top row the real contour's median."""
+          {"name": "detector rows 288:360", "roi_top": 288},
+          {"name": "camera pitched 4.6° down", "pitch_deg": 4.57})
+"""The changes :func:`probe_rows` records with: keyword arguments of :func:`car_changes`,
+``roi_top`` for :func:`detector_top` and ``pitch_deg`` for :func:`pitched`. The offset is the real
+PD run's median label on straight tape, the top row the real contour's median, the pitch the
+stereo fit's left horizon (row 152; the renderer keeps the border lines' level camera)."""
 
 
 def tape_path(crop: np.ndarray, geometry=None) -> dict | None:
@@ -209,7 +211,13 @@ def car_changes(offset_rad: float = 0.0, stiffness_scale: float = 1.0, servo_tau
     for name, value, low, high in (("offset_rad", offset_rad, -0.34, 0.34), ("stiffness_scale", stiffness_scale, 0.05, 5.0),
                                    ("servo_tau_s", servo_tau_s, 0.005, 1.0), ("servo_rate", servo_rate, 0.1, 50.0),
                                    ("wander_rad", wander_rad, 0.0, 0.34), ("wander_tau_s", wander_tau_s, 0.01, 30.0)):
-        if value is not None and not (math.isfinite(float(value)) and low <= float(value) <= high):
+        if value is None:
+            continue
+        try:
+            good = math.isfinite(float(value)) and low <= float(value) <= high
+        except (TypeError, ValueError):
+            good = False
+        if not good:
             raise ConfigError(f"car_changes: {name} {value!r} outside {low:g}..{high:g}")
     saved = {k: getattr(carmod, k) for k in ("C_FRONT", "C_REAR", "SERVO_TAU", "SERVO_RATE")}
     step, init = carmod.Car.step, carmod.Car.__init__
@@ -266,6 +274,20 @@ def detector_top(top_row: int | None = None):
         config.ROI_ROWS = saved
 
 
+def pitched(pitch_deg: float):
+    """A :class:`lib.study.recording.Undo` whose camera is the renderer's pitched ``pitch_deg``
+    down (both lenses; the renderer's room is drawn for a level camera, so its walls leave the
+    crop). :func:`tape_path` keeps reading its frames with the level geometry, as it reads the
+    real ones."""
+    from dataclasses import replace
+
+    from lib.sim.camera import GEOMETRY
+    from lib.study.recording import Undo
+    if not (isinstance(pitch_deg, (int, float)) and math.isfinite(pitch_deg) and 0.0 <= pitch_deg <= 15.0):
+        raise ConfigError(f"pitched: pitch {pitch_deg!r} deg outside 0..15")
+    return Undo(geometry=replace(GEOMETRY, pitch=math.radians(pitch_deg)))
+
+
 def real_rows(real_root) -> list[dict]:
     """One :func:`follow_stats` row (with its label statistics) per real training folder, left lens."""
     rows = []
@@ -302,13 +324,14 @@ def probe_rows(frames: int = 400, probes=PROBES, seed: int = 0) -> list[dict]:
     from lib.study.recording import RecordSpec, record_set
     rows = []
     for probe in probes:
-        changes = {k: v for k, v in probe.items() if k not in ("name", "roi_top")}
+        changes = {k: v for k, v in probe.items() if k not in ("name", "roi_top", "pitch_deg")}
+        undo = pitched(probe["pitch_deg"]) if "pitch_deg" in probe else None
         with (tempfile.TemporaryDirectory(prefix="tape-ahead-") as tmp, car_changes(**changes),
               detector_top(probe.get("roi_top"))):
             stats, follow = [], None
             for i, (direction, start) in enumerate((("ccw", 0.0), ("cw", 0.5))):
                 bags = record_set(RecordSpec(f"pd_{direction}", "pd", frames, direction, start, seed + 10 * i),
-                                  Path(tmp) / direction)
+                                  Path(tmp) / direction, undo=undo)
                 for log in load_logs(bags, camera="left"):
                     order = np.argsort(log.stamps_ns, kind="stable")
                     stamps, lab = log.stamps_ns[order] / 1e9, log.steering[order]
@@ -317,17 +340,34 @@ def probe_rows(frames: int = 400, probes=PROBES, seed: int = 0) -> list[dict]:
                         crops = real_format(log.images[order])
                         follow = {**follow_stats(crops, lab, stamps), **_speed(crops, stamps)}
         pooled = pool_stats(stats)
-        rows.append({"source": f"sim PD, {probe['name']}", **changes, "roi_top": probe.get("roi_top"), **follow,
+        rows.append({"source": f"sim PD, {probe['name']}", **changes, "roi_top": probe.get("roi_top"),
+                     "pitch_deg": probe.get("pitch_deg"), **follow,
                      "mean_abs_rate": pooled["mean_abs_rate"], "ac_0.2s": pooled["ac_0.2s"]})
     return rows
 
 
 def export(rows: list[dict], path: Path = EXPORT_PATH, command: str = "") -> Path:
-    """Write ``rows`` (with the command and the data version) as JSON, atomically."""
+    """Write ``rows`` (with the command, the profile and the data version) as JSON, atomically."""
     from lib.study.recording import data_version
-    atomic_write(path, json.dumps({"command": command, "data_version": data_version(),
-                                   "rows": rows}, indent=1) + "\n")
+    atomic_write(path, json.dumps({"command": command, "profile": config.get_profile().name,
+                                   "data_version": data_version(), "rows": rows}, indent=1) + "\n")
     return path
+
+
+def load_export(path: Path = EXPORT_PATH) -> dict:
+    """The exported study at ``path``; DataError naming the file when it is missing or malformed."""
+    from lib.study.calibration_ablation import recorded_rows
+    return recorded_rows(path, "python -m lib.study.tape_ahead --export", ("source", "r", "label_straight_median"))
+
+
+def table(rows: list[dict]) -> list[dict]:
+    """The rows as the notebook's table: how the labels follow the tape, and their roughness."""
+    return [{"run (left lens)": r["source"], "r (label ~ κ)": f"{r['r']:.2f}", "lag s": f"{r['lag_s']:.1f}",
+             "intercept rad": f"{r['intercept_rad']:+.3f}", "slope rad·m": f"{r['slope']:.3f}",
+             "median abs κ 1/m": f"{r['kappa_abs_median']:.2f}", "median label rad": f"{r['label_median']:+.3f}",
+             "median label, straight tape rad": f"{r['label_straight_median']:+.3f}",
+             "speed from floor flow m/s": f"{r['speed_median_m_s']:.2f}",
+             "rate rad/s": f"{r['mean_abs_rate']:.2f}", "ac 0.2 s": f"{r['ac_0.2s']:.2f}"} for r in rows]
 
 
 def main(argv=None) -> int:
