@@ -3,6 +3,7 @@ floor speed, and the car-change probe."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -164,3 +165,22 @@ def test_pitched_camera_undo():
     assert undo.geometry.horizon_row("left") == pytest.approx(152.0, abs=0.1)
     with pytest.raises(ConfigError, match="pitch"):
         ta.pitched(-1.0)
+
+
+def test_set_rows_measure_the_recorded_sets(monkeypatch):
+    """set_rows reads each set's first bag (left lens) through the real files' format."""
+    import lib.study.recording as recording
+    from lib.data.log import DriveLog
+    trk = load_track("paper")
+    frames = []
+    for k in range(30):
+        x, y, yaw = trk.pose(0.5 + 0.3 * k)
+        frames.append(camera_for(trk).render(x, y, yaw, "left"))
+    log = DriveLog(images=np.stack(frames), steering=np.linspace(0, 0.2, 30),
+                   stamps_ns=(np.arange(30) * 40_000_000).astype(np.int64), camera=np.array(["left"] * 30),
+                   source=Path("bag"))
+    monkeypatch.setattr(recording, "ensure_datasets", lambda profile: {"pd_train": ["bag"]})
+    monkeypatch.setattr(ta, "load_logs", lambda paths, camera: [log])
+    rows = ta.set_rows(config.PROFILES["smoke"], names=("pd_train",))
+    assert len(rows) == 1 and rows[0]["source"] == "sim pd_train (recorded set)" and rows[0]["frames"] == 30
+    assert rows[0]["traced"] > 0.9 and np.isfinite(rows[0]["r"])

@@ -391,24 +391,26 @@ def detector_noise(rows: list[dict], real: dict | None = None, real_jitter_px: f
 def tape_ahead(rows: list[dict]):
     """What the labels follow (:mod:`lib.study.tape_ahead`): per run, how closely the labels follow
     the curvature of the tape ahead (r, x) against the median label where the tape is straight
-    (y), the real runs as black stars, the simulated PD and its probes as red dots. Returns the
-    Figure."""
-    fig, ax = plt.subplots(figsize=(8.0, 4.6))
-    placed = []
+    (y); the real runs as black stars, the recorded sets and the probes as numbered red dots
+    (the legend names them). Returns the Figure."""
+    fig, ax = plt.subplots(figsize=(9.0, 4.8))
+    k = 0
     for r in rows:
-        real = r["source"].startswith("real")
         x, y = r["r"], r["label_straight_median"]
-        ax.plot(x, y, "*" if real else "o", ms=13 if real else 7, color="k" if real else "tab:red")
-        near = sum(abs(x - a) < 0.05 and abs(y - b) < 0.01 for a, b in placed)   # stack crowded labels
-        placed.append((x, y))
-        ax.annotate(r["source"].removeprefix("sim PD, "), (x, y), fontsize=7, xytext=(-150 if near else 4, 3 + 9 * near),
-                    textcoords="offset points", arrowprops={"arrowstyle": "-", "lw": 0.4} if near else None)
+        if r["source"].startswith("real"):
+            ax.plot(x, y, "*", ms=13, color="k")
+            ax.annotate(r["source"], (x, y), fontsize=8, xytext=(5, 3), textcoords="offset points")
+            continue
+        k += 1
+        ax.plot(x, y, "o", ms=6, color="tab:red", label=f"{k}: {r['source'].removeprefix('sim ')}")
+        ax.annotate(str(k), (x, y), fontsize=7, xytext=(3, 2 + 7 * (k % 2)), textcoords="offset points")
     ax.axhline(0.0, color="0.6", lw=0.8)
     ax.set_xlabel("correlation of the label with the tape's curvature ahead, r (best lag)")
     ax.set_ylabel("median label where the tape is straight (rad, + = left)")
     ax.set_xlim(0.3, 1.0)
     ax.grid(alpha=0.3)
-    ax.set_title("what the steering follows: real runs (stars) and the simulated PD with probes (dots)")
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5), handlelength=0.8)
+    ax.set_title("what the steering follows: real runs (stars), recorded sets and probes (dots)")
     fig.tight_layout()
     return fig
 

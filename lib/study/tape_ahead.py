@@ -26,6 +26,8 @@ car was steering *for*:
   onto the floor as above, the median forward displacement over the frames' interval. On the
   recorded sets (0.6 m/s) it reads about 10 % low; it scales with the assumed height and focal
   length (the focal length is a prior the frames cannot identify);
+- :func:`set_rows` measures the recorded sets the models train on the same way (the PD's
+  ``pd_train`` and the person-like driver's ``human_ccw`` / ``human_cw``);
 - :func:`probe_rows` records short PD sets like ``pd_train`` (real timing, both directions,
   0.6 m/s) with the car changed inside :func:`car_changes` (cornering stiffness, servo lag and
   rate, a steering offset: the wheels point ``offset_rad`` right of the command), to see which
@@ -180,6 +182,8 @@ def follow_stats(crops, labels_rad, stamps_s, geometry=None) -> dict:
     best = None
     for lag in LAGS_S:
         ok = traced & (t + lag <= t[-1])
+        if ok.sum() < 10:                      # the run is too short for this lag
+            break
         later = np.interp(t[ok] + lag, t, lab)
         r = float(np.corrcoef(kappa[ok], later)[0, 1])
         if best is None or r > best[1]:
@@ -300,6 +304,22 @@ def real_rows(real_root) -> list[dict]:
     return rows
 
 
+def set_rows(profile=None, names=("pd_train", "human_ccw", "human_cw")) -> list[dict]:
+    """One row per recorded set of ``names`` (the profile's, recorded if missing; each set's
+    first bag, left lens, in the real files' format): as :func:`real_rows`."""
+    from lib.study.format_study import real_format
+    from lib.study.recording import ensure_datasets
+    sets = ensure_datasets(profile or config.get_profile())
+    rows = []
+    for name in names:
+        log = load_logs(sets[name][:1], camera="left")[0]
+        order = np.argsort(log.stamps_ns, kind="stable")
+        stamps, crops = log.stamps_ns[order] / 1e9, real_format(log.images[order])
+        rows.append({"source": f"sim {name} (recorded set)", **follow_stats(crops, log.steering[order], stamps),
+                     **_labels(stamps, log.steering[order]), **_speed(crops, stamps)})
+    return rows
+
+
 def _speed(crops, stamps_s) -> dict:
     """Median and quartiles of :func:`floor_speed` over one run, m/s."""
     v = floor_speed(crops, stamps_s)
@@ -382,7 +402,7 @@ def main(argv=None) -> int:
     rows = real_rows(real_root) if real_root else []
     if not real_root:
         print("RACECAR_REAL_DATA is not set: simulated rows only", file=sys.stderr)
-    rows += probe_rows(args.frames)
+    rows += set_rows() + probe_rows(args.frames)
     for row in rows:
         print(json.dumps(row))
     if args.export:
