@@ -104,10 +104,7 @@ def tape_path(crop: np.ndarray, geometry=None) -> dict | None:
     if comp is None:
         return None
     rows = row_features(crop, comp)
-    v, u = rows[:, 0], rows[:, 1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        x = np.where(v > geometry.cy_left + 1.0, geometry.height * geometry.fy / (v - geometry.cy_left), np.nan)
-    y = -(u - geometry.cx) * x / geometry.fx                         # left, m
+    x, y = _floor(rows[:, 1], rows[:, 0], geometry, margin_px=1.0)   # forward, left, m
     keep = (x >= FIT_RANGE_M[0]) & (x <= FIT_RANGE_M[1])
     if keep.sum() < MIN_POINTS:
         return None
@@ -124,9 +121,14 @@ def floor_xy(i, j, geometry=None) -> tuple[np.ndarray, np.ndarray]:
     non-finite values."""
     if geometry is None:
         from lib.sim.camera import GEOMETRY as geometry
-    u, v = col640(np.asarray(i, float)), row640(np.asarray(j, float))
+    return _floor(col640(np.asarray(i, float)), row640(np.asarray(j, float)), geometry)
+
+
+def _floor(u, v, geometry, margin_px: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """640x360 pixels (u, v) -> floor (X forward, Y left), m, through the left lens of
+    ``geometry`` (level pinhole); nan at rows within ``margin_px`` below the horizon or above it."""
     with np.errstate(divide="ignore", invalid="ignore"):
-        x = np.where(v > geometry.cy_left, geometry.height * geometry.fy / (v - geometry.cy_left), np.nan)
+        x = np.where(v > geometry.cy_left + margin_px, geometry.height * geometry.fy / (v - geometry.cy_left), np.nan)
     return x, -(u - geometry.cx) * x / geometry.fx
 
 
@@ -296,11 +298,7 @@ def real_rows(real_root) -> list[dict]:
     """One :func:`follow_stats` row (with its label statistics) per real training folder, left lens."""
     rows = []
     for name, folder in zip(("real PD run", "real person run"), config.REAL_TRAIN_DIRS):
-        log = read_real_folder(Path(real_root) / folder, "left")
-        order = np.argsort(log.stamps_ns, kind="stable")
-        stamps = log.stamps_ns[order] / 1e9
-        rows.append({"source": name, **follow_stats(log.images[order], log.steering[order], stamps),
-                     **_labels(stamps, log.steering[order]), **_speed(log.images[order], stamps)})
+        rows.append(_run_row(name, read_real_folder(Path(real_root) / folder, "left")))
     return rows
 
 
@@ -310,14 +308,18 @@ def set_rows(profile=None, names=("pd_train", "human_ccw", "human_cw")) -> list[
     from lib.study.format_study import real_format
     from lib.study.recording import ensure_datasets
     sets = ensure_datasets(profile or config.get_profile())
-    rows = []
-    for name in names:
-        log = load_logs(sets[name][:1], camera="left")[0]
-        order = np.argsort(log.stamps_ns, kind="stable")
-        stamps, crops = log.stamps_ns[order] / 1e9, real_format(log.images[order])
-        rows.append({"source": f"sim {name} (recorded set)", **follow_stats(crops, log.steering[order], stamps),
-                     **_labels(stamps, log.steering[order]), **_speed(crops, stamps)})
-    return rows
+    return [_run_row(f"sim {name} (recorded set)", load_logs(sets[name][:1], camera="left")[0], real_format)
+            for name in names]
+
+
+def _run_row(source: str, log, to_crops=None) -> dict:
+    """One run's row: :func:`follow_stats`, the label statistics and the floor speed of a DriveLog
+    in time order (``to_crops``: a function turning its images into 224x224 crops; None: they are)."""
+    order = np.argsort(log.stamps_ns, kind="stable")
+    stamps, labels = log.stamps_ns[order] / 1e9, log.steering[order]
+    crops = log.images[order] if to_crops is None else to_crops(log.images[order])
+    return {"source": source, **follow_stats(crops, labels, stamps), **_labels(stamps, labels),
+            **_speed(crops, stamps)}
 
 
 def _speed(crops, stamps_s) -> dict:
