@@ -191,7 +191,7 @@ def follow_stats(crops, labels_rad, stamps_s, geometry=None) -> dict:
         if best is None or r > best[1]:
             slope, intercept = np.polyfit(kappa[ok], later, 1)
             best = (lag, r, float(intercept), float(slope))
-    straight = traced & (np.abs(np.nan_to_num(kappa, nan=np.inf)) < STRAIGHT_KAPPA)
+    straight = traced & (np.abs(kappa) < STRAIGHT_KAPPA)          # nan compares False
     return {"frames": len(crops), "traced": float(traced.mean()),
             "kappa_abs_median": float(np.median(np.abs(kappa[traced]))),
             "straight_share": float(straight.sum() / traced.sum()),
@@ -331,8 +331,8 @@ def _speed(crops, stamps_s) -> dict:
 
 
 def _labels(stamps_s, labels_rad) -> dict:
-    """Mean abs rate and autocorrelation at 0.2 s of one run's labels (label_stats)."""
-    s = label_stats(stamps_s, np.clip(labels_rad, -config.STEER_LIMIT, config.STEER_LIMIT))
+    """Mean abs rate and autocorrelation at 0.2 s of one run's labels (label_stats, which clips)."""
+    s = label_stats(stamps_s, labels_rad)
     return {"mean_abs_rate": s["mean_abs_rate"], "ac_0.2s": s["ac_0.2s"]}
 
 
@@ -357,7 +357,7 @@ def probe_rows(frames: int = 400, probes=PROBES, seed: int = 0) -> list[dict]:
                 for log in load_logs(bags, camera="left"):
                     order = np.argsort(log.stamps_ns, kind="stable")
                     stamps, lab = log.stamps_ns[order] / 1e9, log.steering[order]
-                    stats.append(label_stats(stamps, np.clip(lab, -config.STEER_LIMIT, config.STEER_LIMIT)))
+                    stats.append(label_stats(stamps, lab))
                     if direction == "ccw" and follow is None:
                         crops = real_format(log.images[order])
                         follow = {**follow_stats(crops, lab, stamps), **_speed(crops, stamps)}
