@@ -129,7 +129,7 @@ def person_period_sets(profile: Profile | None = None, period_ms: float = 45.0,
                           {"period_ms": period_ms, **({"frames": frames} if frames else {})})
 
 
-def _checkpoint(profile: Profile, name: str | None, seed: int) -> Path:
+def row_checkpoint(profile: Profile, name: str | None, seed: int) -> Path:
     """Where a row's CNN-LSTM is kept, beside the ablation's (``name`` None: the calibrated sets,
     at the profile's seed ``cnn_lstm_sim`` itself)."""
     if name is None and seed == profile.seed:
@@ -142,7 +142,7 @@ def _checkpoint(profile: Profile, name: str | None, seed: int) -> Path:
 def study_row(step: str, undone: str, make_sets, name: str | None, profile: Profile | None,
               real_root: Path | None, progress: bool, seed: int | None, transform=None) -> dict:
     """One row: ``make_sets(profile)`` -> {set: bags}, the CNN-LSTM trained (or read back) at
-    :func:`_checkpoint` (``name``: the row's own checkpoint; None: the calibrated row's) and
+    :func:`row_checkpoint` (``name``: the row's own checkpoint; None: the calibrated row's) and
     scored (:func:`lib.study.calibration_ablation.train_and_score`; ``transform`` of the loaded
     training logs as there)."""
     profile = profile or get_profile()
@@ -151,7 +151,7 @@ def study_row(step: str, undone: str, make_sets, name: str | None, profile: Prof
         raise ConfigError("the timing study scores on the real data: set RACECAR_REAL_DATA")
     seed = profile.seed if seed is None else int(seed)
     t0, c0 = time.perf_counter(), time.process_time()
-    row = ab.train_and_score(make_sets(profile), _checkpoint(profile, name, seed), Path(root),
+    row = ab.train_and_score(make_sets(profile), row_checkpoint(profile, name, seed), Path(root),
                              profile, progress, seed, transform)
     return {"step": step, "seed": seed, "undone": undone, **row,
             "cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0}
