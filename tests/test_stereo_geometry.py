@@ -169,7 +169,12 @@ def test_the_committed_study_loads_and_holds_the_real_and_simulated_fits():
     sources = [f["source"] for f in doc["fits"]]
     assert set(config.REAL_TRAIN_DIRS[i].split("/")[-1] for i in range(2)) <= set(sources)
     assert any(s.startswith("sim ") for s in sources)
-    assert doc["data_version"] and doc["command"].startswith("python -m lib.study.stereo_geometry")
+    assert doc["data_version"] and doc["command"].startswith("python -m lib.study.stereo_study")
+    assert all("tape" in f for f in doc["fits"]) and {c["height"] for c in doc["checks"]} >= {"renderer", "tape"}
+    # every probe at every seed of the command, beside the calibrated row of that seed
+    seeds = {r["seed"] for r in doc["rows"]}
+    for seed in seeds:
+        assert {r["probe"] for r in doc["rows"] if r["seed"] == seed} == {"as calibrated", *ss.PROBE_NAMES}
     for row in doc["rows"]:
         assert np.isfinite(row["test_mse_rad2"]) and np.isfinite(row["october_mse_rad2"])
 
