@@ -202,47 +202,49 @@ def tape_disparity(pairs: list[tuple[np.ndarray, np.ndarray]], vertical_offset_p
             "disparity_at_row_300_px": float(c[0] + 300.0 * c[1]), "disparity_rms_px": sigma}
 
 
-def log_tape_pairs(log, frames: int = 400, to_crops=None) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The tape's rows (:func:`lib.study.calibration_features.row_features`) in both crops of up to
-    ``frames`` stereo pairs of a DriveLog, evenly spaced, where both lenses trace it."""
-    from lib.study.calibration_features import frame_features
+def crop_pairs(log, frames: int = 400, to_crops=None):
+    """The (left, right) 224x224 crops of up to ``frames`` stereo pairs of a DriveLog, evenly
+    spaced, one pair at a time (``to_crops``: turns its images into crops; None: they are)."""
     pairs = pair_indices(log)
     if frames and len(pairs) > frames:
         pairs = [pairs[int(k)] for k in np.linspace(0, len(pairs) - 1, frames).round().astype(int)]
-    out = []
     for i, j in pairs:
         left, right = log.images[i], log.images[j]
         if to_crops is not None:
             left, right = to_crops(left[None])[0], to_crops(right[None])[0]
+        yield left, right
+
+
+def log_data(log, frames: int = 400, to_crops=None) -> tuple[list, list]:
+    """Both measurements' raw material from the pairs of :func:`crop_pairs`: the
+    :func:`floor_matches` per pair, and the tape's rows
+    (:func:`lib.study.calibration_features.row_features`) of the pairs where both lenses trace it."""
+    from lib.study.calibration_features import frame_features
+    matches, tapes = [], []
+    for left, right in crop_pairs(log, frames, to_crops):
+        matches.append(floor_matches(left, right))
         fl, fr = frame_features(left), frame_features(right)
         if fl is not None and fr is not None:
-            out.append((fl["rows"], fr["rows"]))
-    return out
+            tapes.append((fl["rows"], fr["rows"]))
+    return matches, tapes
 
 
-def log_matches(log, frames: int = 400, to_crops=None) -> list[np.ndarray]:
-    """:func:`floor_matches` of up to ``frames`` stereo pairs of a DriveLog, evenly spaced
-    (``to_crops``: turns its images into 224x224 crops; None: they are)."""
-    pairs = pair_indices(log)
-    if frames and len(pairs) > frames:
-        pairs = [pairs[int(k)] for k in np.linspace(0, len(pairs) - 1, frames).round().astype(int)]
-    out = []
-    for i, j in pairs:
-        left, right = log.images[i], log.images[j]
-        if to_crops is not None:
-            left, right = to_crops(left[None])[0], to_crops(right[None])[0]
-        out.append(floor_matches(left, right))
-    return out
+def fit_data(source: str, matches: list, tapes: list, boot: int = 12, seed: int = 0) -> dict:
+    """:func:`fit_stereo` of ``matches`` and :func:`tape_disparity` of ``tapes`` -> one fit."""
+    fit = fit_stereo(matches, boot, seed)
+    return {"source": source, **fit, "tape": tape_disparity(tapes, fit["vertical_offset_px"])}
+
+
+def folder_data(folder, frames: int = 400) -> tuple[list, list]:
+    """:func:`log_data` of a real training folder, both lenses (ConfigError for a scoring folder)."""
+    from lib.data.real import read_real_folder
+    check_fit_folder(Path(folder))
+    return log_data(read_real_folder(folder, "both"), frames)
 
 
 def folder_stereo(folder, frames: int = 400, boot: int = 12, seed: int = 0) -> dict:
-    """:func:`fit_stereo` of a real training folder (ConfigError for a scoring folder)."""
-    from lib.data.real import read_real_folder
-    check_fit_folder(Path(folder))
-    log = read_real_folder(folder, "both")
-    fit = fit_stereo(log_matches(log, frames), boot, seed)
-    return {"source": Path(folder).name, **fit,
-            "tape": tape_disparity(log_tape_pairs(log, frames), fit["vertical_offset_px"])}
+    """The fit of a real training folder (ConfigError for a scoring folder)."""
+    return fit_data(Path(folder).name, *folder_data(folder, frames), boot, seed)
 
 
 def set_stereo(name: str = "pd_train", profile=None, frames: int = 400, boot: int = 12,
@@ -258,9 +260,8 @@ def set_stereo(name: str = "pd_train", profile=None, frames: int = 400, boot: in
     truth = {"disparity_per_row": config.ZED_BASELINE / GEOMETRY.height,
              "disparity_zero_row": GEOMETRY.horizon_row("left"),
              "vertical_offset_px": GEOMETRY.cy("right") - GEOMETRY.cy("left")}
-    fit = fit_stereo(log_matches(log, frames, real_format), boot, seed)
-    return {"source": f"sim {name} (recorded set)", **fit, "renderer": truth,
-            "tape": tape_disparity(log_tape_pairs(log, frames, real_format), fit["vertical_offset_px"])}
+    return {**fit_data(f"sim {name} (recorded set)", *log_data(log, frames, real_format), boot, seed),
+            "renderer": truth}
 
 
 def implied_geometry(fit: dict, cy_left: float | None = None) -> dict:
@@ -307,18 +308,14 @@ def right_lens_shift(px: float):
         cam.StereoCamera.render = original
 
 
-def real_fit(real_root, frames: int = 400, boot: int = 12) -> dict:
-    """:func:`fit_stereo` over both real training folders' pairs together (the probes' values)."""
-    from lib.data.real import read_real_folder
-    ms, tapes = [], []
-    for folder in config.REAL_TRAIN_DIRS:
-        check_fit_folder(Path(real_root) / folder)
-        log = read_real_folder(Path(real_root) / folder, "both")
-        ms += log_matches(log, frames)
-        tapes += log_tape_pairs(log, frames)
-    fit = fit_stereo(ms, boot)
-    return {"source": "real training folders (pooled)", **fit,
-            "tape": tape_disparity(tapes, fit["vertical_offset_px"])}
+def real_fit(real_root=None, frames: int = 400, boot: int = 12, data: dict | None = None) -> dict:
+    """The fit of both real training folders' pairs together (the probes' values). ``data``:
+    {folder: :func:`folder_data`} already measured (None: measured here under ``real_root``)."""
+    if data is None:
+        data = {f: folder_data(Path(real_root) / f, frames) for f in config.REAL_TRAIN_DIRS}
+    matches = [m for f in config.REAL_TRAIN_DIRS for m in data[f][0]]
+    tapes = [t for f in config.REAL_TRAIN_DIRS for t in data[f][1]]
+    return fit_data("real training folders (pooled)", matches, tapes, boot)
 
 
 def corrected(fit: dict, sim_fit: dict | None) -> dict:

@@ -37,7 +37,7 @@ from lib import config
 from lib.errors import ConfigError, DataError, one_line
 from lib.io import atomic_write
 from lib.study.calibration_features import check_fit_folder
-from lib.study.stereo_geometry import (corrected, folder_stereo, implied_geometry, real_fit,
+from lib.study.stereo_geometry import (corrected, fit_data, folder_data, implied_geometry, real_fit,
                                        right_lens_shift, set_stereo)
 
 EXPORT_PATH = Path(__file__).resolve().parents[2] / "docs" / "studies" / "stereo_geometry.json"
@@ -275,8 +275,9 @@ def main(argv=None) -> int:
     root = config.real_data_root()
     if root is None:
         raise ConfigError("the stereo study reads the real training folders: set RACECAR_REAL_DATA")
-    fits = [folder_stereo(Path(root) / f, args.frames) for f in config.REAL_TRAIN_DIRS]
-    pooled = real_fit(root, args.frames)
+    data = {f: folder_data(Path(root) / f, args.frames) for f in config.REAL_TRAIN_DIRS}
+    fits = [fit_data(Path(f).name, *data[f]) for f in config.REAL_TRAIN_DIRS]
+    pooled = real_fit(data=data)
     sim = set_stereo(frames=args.frames)
     fits += [pooled, sim]
     for f in fits:
