@@ -23,6 +23,12 @@ right crop by pyramidal Lucas-Kanade optical flow, kept where the flow back land
 
 Both fits' coefficients are stored in that order: constant, per row, per column.
 
+A second measurement, :func:`tape_disparity`, reads the tape's own centre per row in both lenses
+(the camera fit's row features) and fits ``uL − uR = a + b·vL``: the tape is the floor itself,
+where the corners also hold the glossy floor's mirror images of the room (points below the
+floor, with less disparity than the floor at the same row). :func:`log_data` gathers both from
+one pass over a run's pairs, :func:`fit_data` fits them.
+
 :func:`implied_geometry` turns a fit into what a level left lens (the border lines' horizon,
 which the renderer keeps) would need: the height ``B·cos(pitch)/b`` and the right lens's
 horizontal principal-point shift (its yaw against the left) that give the measured disparity.
