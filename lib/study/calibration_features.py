@@ -216,22 +216,28 @@ def is_straight(f: dict | None, max_rms: float = STRAIGHT["max_rms"], max_quad: 
             and len(f["rows"]) >= min_rows)
 
 
-def stereo_pairs(stamps_s: np.ndarray, cameras: np.ndarray, feats: list, max_dt: float = 0.004) -> list:
-    """Left/right frames <= ``max_dt`` s apart whose features are both straight -> [(rows_L, rows_R)]."""
+def nearest_pairs(stamps_s, cameras, max_dt: float = 0.004) -> list[tuple[int, int]]:
+    """(left index, right index) of every left frame, in order, whose nearest right frame is at
+    most ``max_dt`` s away."""
     stamps_s, cameras = np.asarray(stamps_s, float), np.asarray(cameras)
     li, ri = np.nonzero(cameras == "left")[0], np.nonzero(cameras == "right")[0]
     if not len(li) or not len(ri):
         return []
-    order = ri[np.argsort(stamps_s[ri])]
+    order = ri[np.argsort(stamps_s[ri], kind="stable")]
     tr = stamps_s[order]
     out = []
     for i in li:
         k = int(np.clip(np.searchsorted(tr, stamps_s[i]), 1, len(tr) - 1)) if len(tr) > 1 else 0
         k = k - 1 if k > 0 and abs(tr[k - 1] - stamps_s[i]) < abs(tr[k] - stamps_s[i]) else k
-        j = order[k]
-        if abs(tr[k] - stamps_s[i]) <= max_dt and is_straight(feats[i]) and is_straight(feats[j]):
-            out.append((feats[i]["rows"], feats[j]["rows"]))
+        if abs(tr[k] - stamps_s[i]) <= max_dt:
+            out.append((int(i), int(order[k])))
     return out
+
+
+def stereo_pairs(stamps_s: np.ndarray, cameras: np.ndarray, feats: list, max_dt: float = 0.004) -> list:
+    """Left/right frames <= ``max_dt`` s apart whose features are both straight -> [(rows_L, rows_R)]."""
+    return [(feats[i]["rows"], feats[j]["rows"]) for i, j in nearest_pairs(stamps_s, cameras, max_dt)
+            if is_straight(feats[i]) and is_straight(feats[j])]
 
 
 def border_vanishing_rows(feats: list, max_rms: float = 2.0, min_inliers: int = 15) -> np.ndarray:

@@ -51,7 +51,7 @@ import numpy as np
 
 from lib import config
 from lib.errors import ConfigError, DataError
-from lib.study.calibration_features import check_fit_folder, col640, row640
+from lib.study.calibration_features import check_fit_folder, col640, nearest_pairs, row640
 
 MAX_PAIR_DT_S = 0.004
 """Left and right frames at most this far apart (s) form a pair (the camera fit's rule)."""
@@ -69,18 +69,8 @@ MIN_MATCHES = 10
 
 def pair_indices(log, max_dt_s: float = MAX_PAIR_DT_S) -> list[tuple[int, int]]:
     """(left index, right index) of every left frame of a DriveLog whose nearest right frame is at
-    most ``max_dt_s`` away."""
-    cams, stamps = np.asarray(log.camera), np.asarray(log.stamps_ns, np.int64) / 1e9
-    li, ri = np.nonzero(cams == "left")[0], np.nonzero(cams == "right")[0]
-    if not len(li) or not len(ri):
-        return []
-    ri = ri[np.argsort(stamps[ri], kind="stable")]
-    tr = stamps[ri]
-    k = np.clip(np.searchsorted(tr, stamps[li]), 1, max(len(tr) - 1, 1)) if len(tr) > 1 else np.zeros(len(li), int)
-    if len(tr) > 1:
-        k = np.where(np.abs(tr[k - 1] - stamps[li]) < np.abs(tr[k] - stamps[li]), k - 1, k)
-    ok = np.abs(tr[k] - stamps[li]) <= max_dt_s
-    return [(int(i), int(ri[kk])) for i, kk, good in zip(li, k, ok) if good]
+    most ``max_dt_s`` away (:func:`lib.study.calibration_features.nearest_pairs`)."""
+    return nearest_pairs(np.asarray(log.stamps_ns, np.int64) / 1e9, log.camera, max_dt_s)
 
 
 def floor_matches(left: np.ndarray, right: np.ndarray) -> np.ndarray | None:
@@ -107,9 +97,9 @@ def floor_matches(left: np.ndarray, right: np.ndarray) -> np.ndarray | None:
     return np.c_[col640(p[:, 0]), row640(p[:, 1]), col640(q[:, 0]), row640(q[:, 1])]
 
 
-def _robust_plane(u, v, y) -> tuple[np.ndarray, float, float]:
-    """y ≈ c0 + c1·v + c2·u, iterated :data:`TRIM_SIGMA` trimming -> (c, robust sigma, kept share)."""
-    A = np.c_[np.ones_like(v), v, u]
+def _robust_lstsq(A: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """Least squares y ≈ A c with iterated :data:`TRIM_SIGMA` trimming (4 rounds) -> (c, robust
+    sigma, kept share)."""
     keep = np.ones(len(y), bool)
     sigma = 0.0
     for _ in range(4):
@@ -118,6 +108,11 @@ def _robust_plane(u, v, y) -> tuple[np.ndarray, float, float]:
         sigma = float(1.4826 * np.median(np.abs(r[keep])))
         keep = np.abs(r) < TRIM_SIGMA * max(sigma, 0.3)
     return c, sigma, float(keep.mean())
+
+
+def _robust_plane(u, v, y) -> tuple[np.ndarray, float, float]:
+    """y ≈ c0 + c1·v + c2·u by :func:`_robust_lstsq`."""
+    return _robust_lstsq(np.c_[np.ones_like(v), v, u], y)
 
 
 def _derived(du, dv, cx: float = 320.0, row: float = 270.0) -> dict:
@@ -196,13 +191,7 @@ def tape_disparity(pairs: list[tuple[np.ndarray, np.ndarray]], vertical_offset_p
     if len(pts) < 3:
         raise DataError(f"tape_disparity: {len(pts)} stereo pairs with the tape in both lenses; need at least 3")
     P = np.concatenate(pts)
-    A = np.c_[np.ones(len(P)), P[:, 0]]
-    keep = np.ones(len(P), bool)
-    for _ in range(4):
-        c, *_ = np.linalg.lstsq(A[keep], P[keep, 1], rcond=None)
-        r = P[:, 1] - A @ c
-        sigma = float(1.4826 * np.median(np.abs(r[keep])))
-        keep = np.abs(r) < TRIM_SIGMA * max(sigma, 0.3)
+    c, sigma, _ = _robust_lstsq(np.c_[np.ones(len(P)), P[:, 0]], P[:, 1])
     return {"pairs": len(pts), "points": int(len(P)), "disparity_per_row": float(c[1]),
             "disparity_zero_row": float(-c[0] / c[1]) if c[1] else float("nan"),
             "disparity_at_row_300_px": float(c[0] + 300.0 * c[1]), "disparity_rms_px": sigma}

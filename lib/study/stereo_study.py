@@ -71,6 +71,14 @@ def probe_specs(fit: dict, sim_fit: dict | None = None) -> dict:
     return specs
 
 
+def _scoring_root(real_root) -> Path:
+    """``real_root`` or the configured real-data root (ConfigError when neither is set)."""
+    root = real_root or config.real_data_root()
+    if root is None:
+        raise ConfigError("the stereo probes score on the real data: set RACECAR_REAL_DATA")
+    return Path(root)
+
+
 def _lens_scores(ckpt: Path, root: Path, profile) -> dict:
     """Sim-to-real MSE of a checkpoint on each lens of the real test folder, rad²."""
     from lib.study.protocol import real_results
@@ -89,9 +97,7 @@ def run_probe(name: str, spec: dict, profile=None, real_root=None, progress: boo
     from lib.study import timing_study as ts
     from lib.study.recording import Undo, ensure_datasets
     profile = profile or config.get_profile()
-    root = real_root or config.real_data_root()
-    if root is None:
-        raise ConfigError("the stereo probes score on the real data: set RACECAR_REAL_DATA")
+    root = _scoring_root(real_root)
     tag = "stereo-" + "_".join(f"{k}{v:g}" for k, v in sorted(spec.items()))
     undo = Undo(geometry=replace(GEOMETRY, height=spec["height_m"]) if "height_m" in spec else None,
                 tape_width_m=spec.get("tape_width_m"))
@@ -100,7 +106,7 @@ def run_probe(name: str, spec: dict, profile=None, real_root=None, progress: boo
         with right_lens_shift(spec.get("right_shift_px", 0.0)):
             return ensure_datasets(p, root=config.data_dir() / p.name / "stereo_probe" / tag, undo=undo)
     seed = profile.seed if seed is None else int(seed)
-    row = ts.study_row(tag, f"the stereo probe {name}", make_sets, tag, profile, Path(root), progress, seed)
+    row = ts.study_row(tag, f"the stereo probe {name}", make_sets, tag, profile, root, progress, seed)
     return {"probe": name, **spec, **row, **_lens_scores(ts.row_checkpoint(profile, tag, seed), root, profile)}
 
 
@@ -109,11 +115,9 @@ def calibrated_row(profile=None, real_root=None, progress: bool = True, seed: in
     scored as :func:`run_probe` scores (:func:`lib.study.timing_study.calibrated_row`)."""
     from lib.study import timing_study as ts
     profile = profile or config.get_profile()
-    root = real_root or config.real_data_root()
-    if root is None:
-        raise ConfigError("the stereo probes score on the real data: set RACECAR_REAL_DATA")
+    root = _scoring_root(real_root)
     seed = profile.seed if seed is None else int(seed)
-    row = ts.calibrated_row(profile, Path(root), progress, seed)
+    row = ts.calibrated_row(profile, root, progress, seed)
     return {"probe": "as calibrated", "right_shift_px": 0.0, **row,
             **_lens_scores(ts.row_checkpoint(profile, None, seed), root, profile)}
 
@@ -137,22 +141,26 @@ def height_checks(heights_m: dict, real_root, profile=None) -> list[dict]:
         if not (math.isfinite(h) and 0.05 < h < 1.0):
             raise ConfigError(f"height_checks: height {name} = {h!r} m outside 0.05..1")
 
-    def speed(log, h, to_crops=None):
+    def in_order(log, to_crops=None):
+        """A run's crops and stamps (s) in time order."""
         order = np.argsort(log.stamps_ns, kind="stable")
         crops = log.images[order] if to_crops is None else to_crops(log.images[order])
-        return float(np.median(floor_speed(crops, log.stamps_ns[order] / 1e9, replace(GEOMETRY, height=h))))
-    logs = {}
+        return crops, log.stamps_ns[order] / 1e9
+
+    def speed(run, h):
+        return float(np.median(floor_speed(*run, replace(GEOMETRY, height=h))))
+    runs = {}
     for folder in config.REAL_TRAIN_DIRS:
         check_fit_folder(Path(real_root) / folder)
-        logs[Path(folder).name] = read_real_folder(Path(real_root) / folder, "left")
+        runs[Path(folder).name] = in_order(read_real_folder(Path(real_root) / folder, "left"))
     sim = load_logs(ensure_datasets(profile or config.get_profile())["pd_train"][:1], camera="left")[0]
     width = load_track("paper").line_width
     rows = []
     for name, h in heights.items():
         row = {"height": name, "height_m": h, "tape_width_m": width * h / GEOMETRY.height}
-        row.update({f"speed {k} m/s": speed(log, h) for k, log in logs.items()})
+        row.update({f"speed {k} m/s": speed(run, h) for k, run in runs.items()})
         if name == "renderer":
-            row[f"speed sim pd_train m/s (driven {config.SPEED_LOW:g})"] = speed(sim, h, real_format)
+            row[f"speed sim pd_train m/s (driven {config.SPEED_LOW:g})"] = speed(in_order(sim, real_format), h)
         rows.append(row)
     return rows
 
@@ -227,13 +235,6 @@ def figure(fits: list[dict], rows: list[dict] | None = None):
         ax.grid(alpha=0.3, axis="y")
     fig.tight_layout()
     return fig
-
-
-def probe_table(rows: list[dict]) -> list[dict]:
-    """The probes' rows as the notebook's table: what was changed, and the sim-to-real MSE."""
-    keys = ("probe", "seed", "right_shift_px", "height_m", "tape_width_m", "test_mse_rad2", "test_left_mse_rad2",
-            "test_right_mse_rad2", "october_mse_rad2")
-    return [{k: r.get(k, "") for k in keys} for r in rows]
 
 
 def export(doc: dict, path: Path = EXPORT_PATH) -> Path:
