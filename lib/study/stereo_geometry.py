@@ -73,17 +73,20 @@ def pair_indices(log, max_dt_s: float = MAX_PAIR_DT_S) -> list[tuple[int, int]]:
     return nearest_pairs(np.asarray(log.stamps_ns, np.int64) / 1e9, log.camera, max_dt_s)
 
 
-def floor_matches(left: np.ndarray, right: np.ndarray) -> np.ndarray | None:
+def floor_matches(left: np.ndarray, right: np.ndarray, rows: tuple = MATCH_ROWS,
+                  cols: tuple = (4, config.REAL_SIZE - 4)) -> np.ndarray | None:
     """Floor corners of a (224, 224, 3) BGR left crop and where they are in the right crop ->
     (K, 4) float ``uL, vL, uR, vR`` in 640x360 pixels, or None when fewer than
-    :data:`MIN_MATCHES` survive the forward-backward check."""
+    :data:`MIN_MATCHES` survive the forward-backward check. Corners are searched in crop
+    ``rows`` and ``cols`` (start, stop); any two crops can be matched (e.g. one lens's
+    consecutive frames, :mod:`lib.study.camera_motion`)."""
     for name, img in (("left", left), ("right", right)):
         if img.ndim != 3 or img.shape[:2] != (config.REAL_SIZE, config.REAL_SIZE):
             raise ConfigError(f"floor_matches: the {name} crop has shape {img.shape}, expected "
                               f"({config.REAL_SIZE}, {config.REAL_SIZE}, 3)")
     gl, gr = cv2.cvtColor(left, cv2.COLOR_BGR2GRAY), cv2.cvtColor(right, cv2.COLOR_BGR2GRAY)
     mask = np.zeros_like(gl)
-    mask[MATCH_ROWS[0]:MATCH_ROWS[1], 4:-4] = 255
+    mask[rows[0]:rows[1], cols[0]:cols[1]] = 255
     p = cv2.goodFeaturesToTrack(gl, MAX_CORNERS, 0.01, 5, mask=mask)
     if p is None or len(p) < MIN_MATCHES:
         return None
