@@ -15,7 +15,6 @@ from lib.sim.camera import GEOMETRY, StereoCamera
 from lib.sim.track import load_track
 from lib.study import camera_motion as cm
 from lib.study import camera_shake as cs
-from lib.study import disturbance_probe as dp
 from lib.study.format_study import real_format
 
 
@@ -121,16 +120,7 @@ def test_shaken_probe_shares_one_draw_per_pose_and_restores():
             pass
 
 
-def test_disturbance_pitch_moves_rows():
-    img = np.zeros((360, 640, 3), np.uint8)
-    img[250:254] = 255
-    out = dp.disturb(img, "pitch", 1.0, np.random.default_rng(0))
-    draw = np.random.default_rng(0).normal(0.0, 1.0)
-    assert np.flatnonzero(out[:, 320, 0] > 128).mean() == pytest.approx(
-        251.5 + GEOMETRY.fy * math.tan(math.radians(draw)), abs=0.3)
-
-
-def test_bad_input_gets_one_line():
+def test_bad_input_gets_one_line(capsys):
     crops = np.zeros((3, 224, 224, 3), np.uint8)
     with pytest.raises(ConfigError, match="not in time order"):
         cm.run_motion(crops, [0.0, 0.04, 0.02])
@@ -142,9 +132,12 @@ def test_bad_input_gets_one_line():
         cm.fit_motion(np.zeros((5, 2)), np.zeros((5, 2)), lens="middle")
     _, _, uv0 = _floor_points(n=5)
     assert cm.fit_motion(uv0, uv0) is None                           # too few points
+    assert cm._cli(["--frames", "10"]) == 2                            # one line, exit 2
     grey = np.full((2, 224, 224, 3), 120, np.uint8)                  # nothing to track
     out = cm.run_motion(grey, [0.0, 0.04])
     assert np.isnan(out["pitch_rad"]).all()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--frames 10" in err[0]
 
 
 def test_the_committed_study():
@@ -155,8 +148,10 @@ def test_the_committed_study():
     for r in doc["rows"]:
         assert r["pairs"] > 300 and all(math.isfinite(r[k]["signal"]) for k in ("pitch_deg", "roll_deg", "yaw_deg"))
         assert len(r["series"]["pitch"]) == r["frames"] - 1
-    assert [r["source"] for r in doc["shake"]][0] == "real PD run" and len(doc["shake"]) == 3
-    assert {r["probe"] for r in doc["labels"]} == {"as calibrated", "the shake of the real PD run"}
-    assert len(cm.table(doc["rows"])) == 4 and len(cs.shake_table(doc["shake"])) == 3
+    assert [r["source"] for r in doc["shake"]][0] == "real PD run" and len(doc["shake"]) == 5
+    assert [r["seed"] for r in doc["shake"]] == [None, None, 0, 1, 2]
+    assert [r["seed"] for r in doc["labels"]] == [None, 0, 1, 2]
+    assert doc["labels"][0]["probe"] == "as calibrated" and doc["labels"][0]["pitch_deg"] == 0.0
+    assert len(cm.table(doc["rows"])) == 4 and len(cs.shake_table(doc["shake"])) == 5
     rows = cs.label_table(doc["labels"], {"mean_abs_rate": 0.7, "ac_0.2s": 0.8}, doc["shake"])
     assert rows[0]["labels"] == "real PD run" and rows[0]["e jitter px (stored format)"] == f"{doc['shake'][0]['e_jitter_px']:.2f}"

@@ -26,9 +26,8 @@ camera's motion itself, on the real and the simulated frames alike:
   square root of their covariance);
 - :func:`lib.study.camera_shake.shake_check`: the measured real shake rendered back: the
   recorded ``pd_train`` frames pitched and rolled each frame by independent normal draws whose
-  change from frame to frame has the real run's measured spread
-  (:mod:`lib.study.disturbance_probe`'s ``pitch`` and ``roll``), and the detector's signature
-  on them against the real run's;
+  change from frame to frame has the real run's measured spread, and the detector's signature
+  on them (:func:`lib.study.disturbance_probe.signature`) against the real run's;
 - :func:`lib.study.camera_shake.label_probe`: the simulated PD driven with that shake rendered
   (a probe that post-processes every frame in this process): its labels' roughness.
 
@@ -84,12 +83,14 @@ EXPORT_PATH = Path(__file__).resolve().parents[2] / "docs" / "studies" / "camera
 
 
 def _geometry(geometry):
+    """``geometry``, or the renderer's (:data:`lib.sim.camera.GEOMETRY`) when None."""
     if geometry is None:
         from lib.sim.camera import GEOMETRY as geometry
     return geometry
 
 
 def _lens_cy(geometry, lens: str) -> float:
+    """The principal point's row of ``lens`` in ``geometry``; ConfigError for another lens name."""
     if lens not in ("left", "right"):
         raise ConfigError(f"lens must be 'left' or 'right', not {lens!r}")
     return geometry.cy_left if lens == "left" else geometry.cy_right
@@ -210,7 +211,7 @@ def lens_agreement(left: dict, right: dict) -> dict:
     """Per parameter of :data:`PARAMS`, the two lenses' :func:`run_motion` of the same pairs:
     ``r`` (correlation), ``signal`` (√ covariance) and ``noise`` (sd of the difference / √2), in
     m or deg; rotations also as ``*_px``: the image motion at the detector's rows (pitch: fy·θ;
-    roll: the 150 px between the principal point and frame row 330, times φ)."""
+    roll: :data:`ROLL_ARM_PX` times φ)."""
     from lib.sim.camera import GEOMETRY
     ok = np.ones(len(left["dt_s"]), bool)
     for k in PARAMS:
@@ -231,8 +232,8 @@ def lens_agreement(left: dict, right: dict) -> dict:
 
 def motion_row(source: str, log, frames: int = 800, to_crops=None) -> dict:
     """One run's row: both lenses' :func:`run_motion` over its first ``frames`` stereo pairs and
-    their :func:`lens_agreement`, with the per-pair pitch of each lens (``series``, deg) for the
-    figure."""
+    their :func:`lens_agreement`, with each lens's per-pair pitch and roll (``series``, deg) for
+    the figure, and the median residual spread of the left lens's fits (``sigma_px_median``)."""
     left, right, stamps = stereo_sequence(log, frames, to_crops)
     ml, mr = run_motion(left, stamps, "left"), run_motion(right, stamps, "right")
     return {"source": source, "frames": int(len(stamps)), **lens_agreement(ml, mr),
@@ -329,6 +330,8 @@ def main(argv=None) -> int:
     if not 50 <= args.frames <= 5000:
         raise ConfigError(f"--frames {args.frames}: expected 50-5000")
     real_root = config.real_data_root()
+    if args.export and not real_root:
+        raise ConfigError("--export needs the real rows: set RACECAR_REAL_DATA")
     rows = real_rows(real_root, args.frames) if real_root else []
     if not real_root:
         print("RACECAR_REAL_DATA is not set: simulated rows only", file=sys.stderr)
@@ -342,8 +345,6 @@ def main(argv=None) -> int:
     for row in shake + labels:
         print(json.dumps(row))
     if args.export:
-        if not shake:
-            raise ConfigError("--export needs the real rows: set RACECAR_REAL_DATA")
         cmd = "python -m lib.study.camera_motion " + " ".join(sys.argv[1:] if argv is None else argv)
         print(export(rows, shake, labels, command=cmd.strip()))
     return 0

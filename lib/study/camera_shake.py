@@ -2,9 +2,9 @@
 measured shake rendered back onto simulated frames.
 
 - :func:`shake_frame`: one frame as a camera pitched and rolled by given angles would see it;
-- :func:`shake_check`: the recorded ``pd_train`` frames shaken each frame at the measured size,
-  and the detector's signature on them (:func:`lib.study.disturbance_probe.signature`) against
-  the real PD run's;
+- :func:`shake_check`: the recorded ``pd_train`` frames shaken each frame at the measured size
+  (:func:`draw_angles`), and the detector's signature on them
+  (:func:`lib.study.disturbance_probe.signature`) against the real PD run's;
 - :func:`shaken`: inside it every :class:`lib.sim.camera.StereoCamera` of this process renders
   each new pose shaken (both lenses share the draw); :func:`label_probe` drives the simulated PD
   inside it and measures its labels' roughness.
@@ -20,6 +20,7 @@ import contextlib
 import math
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from lib import config
@@ -31,12 +32,16 @@ def per_frame_sigma(row: dict) -> tuple[float, float]:
     return tuple(row[k]["signal"] / math.sqrt(2.0) for k in ("pitch_deg", "roll_deg"))
 
 
+def draw_angles(rng: np.random.Generator, pitch_deg: float, roll_deg: float) -> tuple[float, float]:
+    """One frame's (pitch, roll), deg: N(0, ``pitch_deg``) and N(0, ``roll_deg``) from ``rng``."""
+    return float(rng.normal(0.0, pitch_deg)), float(rng.normal(0.0, roll_deg))
+
+
 def shake_frame(frame: np.ndarray, pitch_deg: float, roll_deg: float) -> np.ndarray:
     """A (360, 640, 3) frame as the camera pitched ``pitch_deg`` (down: the content moves up by
     fy·tan) and rolled ``roll_deg`` (content turned counter-clockwise about the principal point)
     would see it, to first order: one affine warp, edges replicated."""
     from lib.sim.camera import GEOMETRY
-    import cv2
     M = cv2.getRotationMatrix2D((GEOMETRY.cx, GEOMETRY.cy_left), float(roll_deg), 1.0)
     M[1, 2] -= GEOMETRY.fy * math.tan(math.radians(float(pitch_deg)))
     return cv2.warpAffine(frame, M, frame.shape[1::-1], flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
@@ -57,7 +62,7 @@ def shaken(pitch_deg: float, roll_deg: float, seed: int = 0):
     def render(self, x, y, yaw, *args, **kwargs):
         frame = original(self, x, y, yaw, *args, **kwargs)
         if last.get("pose") != (x, y, yaw):
-            last["pose"], last["angles"] = (x, y, yaw), (rng.normal(0.0, pitch_deg), rng.normal(0.0, roll_deg))
+            last["pose"], last["angles"] = (x, y, yaw), draw_angles(rng, pitch_deg, roll_deg)
         return shake_frame(frame, *last["angles"])
 
     cam.StereoCamera.render = render
@@ -67,13 +72,15 @@ def shaken(pitch_deg: float, roll_deg: float, seed: int = 0):
         cam.StereoCamera.render = original
 
 
-def label_probe(row: dict, frames: int = 400, seed: int = 0) -> list[dict]:
-    """What the measured shake of ``row`` (a real run's :func:`motion_row`; σ per frame = the
-    per-pair change over √2) does to the simulated PD's labels: a PD set of ``frames`` paired
-    frames per direction (ccw from the start, cw from half a lap; real timing; paper track;
-    0.6 m/s) recorded as calibrated and inside :func:`shaken` -> per probe the pooled label
-    statistics (:func:`lib.study.realstats.label_stats`) and the detector's e jitter on the
-    left frames in the real files' format (:func:`lib.study.timing_study.detector_jitter`)."""
+def label_probe(row: dict, frames: int = 400, seeds=(0, 1, 2), record_seed: int = 0) -> list[dict]:
+    """What the measured shake of ``row`` (a real run's
+    :func:`lib.study.camera_motion.motion_row`; σ per frame = the per-pair change over √2) does to
+    the simulated PD's labels: a PD set of ``frames`` paired frames per direction (ccw from the
+    start, cw from half a lap; real timing; paper track; 0.6 m/s; recording seed
+    ``record_seed``) recorded as calibrated, then inside :func:`shaken` once per shake seed of
+    ``seeds`` -> per run the pooled label statistics (:func:`lib.study.realstats.label_stats`)
+    and the detector's e jitter on the left frames in the real files' format
+    (:func:`lib.study.timing_study.detector_jitter`)."""
     import tempfile
     from lib.data.sources import load_logs
     from lib.study.experts import pool_stats
@@ -82,51 +89,56 @@ def label_probe(row: dict, frames: int = 400, seed: int = 0) -> list[dict]:
     from lib.study.recording import RecordSpec, record_set
     from lib.study.timing_study import detector_jitter
     pitch, roll = per_frame_sigma(row)
+    runs = [("as calibrated", None, 0.0, 0.0)] + [(f"the shake of the {row['source']}, draw {k}", k, pitch, roll)
+                                                  for k in seeds]
     out = []
-    for name, (p, r) in (("as calibrated", (0.0, 0.0)), (f"the shake of the {row['source']}", (pitch, roll))):
+    for name, seed, p, r in runs:
         stats, jit = [], []
-        with tempfile.TemporaryDirectory(prefix="camera-shake-") as tmp, shaken(p, r, seed):
+        with tempfile.TemporaryDirectory(prefix="camera-shake-") as tmp, shaken(p, r, seed or 0):
             for i, (direction, start) in enumerate((("ccw", 0.0), ("cw", 0.5))):
-                bags = record_set(RecordSpec(f"pd_{direction}", "pd", frames, direction, start, seed + 10 * i),
-                                  Path(tmp) / direction)
-                for log in load_logs(bags, camera="left"):
+                spec = RecordSpec(f"pd_{direction}", "pd", frames, direction, start, record_seed + 10 * i)
+                for log in load_logs(record_set(spec, Path(tmp) / direction), camera="left"):
                     o = np.argsort(log.stamps_ns, kind="stable")
                     stats.append(label_stats(log.stamps_ns[o] / 1e9, log.steering[o]))
                     jit.append(detector_jitter(real_format(log.images[o]), log.stamps_ns[o] / 1e9,
                                                real=True)["robust_sd_d2_px"])
         pooled = pool_stats(stats)
-        out.append({"probe": name, "pitch_deg": p, "roll_deg": r, "mean_abs_rate": pooled["mean_abs_rate"],
+        out.append({"probe": name, "seed": seed, "pitch_deg": p, "roll_deg": r, "mean_abs_rate": pooled["mean_abs_rate"],
                     "ac_0.2s": pooled["ac_0.2s"], "std": pooled["std"], "e_jitter_px": float(np.mean(jit))})
     return out
 
 
-def shake_check(row: dict, frames: int = 600, seed: int = 0, real_root=None) -> list[dict]:
+def shake_check(row: dict, frames: int = 600, seeds=(0, 1, 2), real_root=None) -> list[dict]:
     """The detector's signature (:func:`lib.study.disturbance_probe.signature`) on the first
-    ``frames`` left frames of the recorded ``pd_train``, as they are and pitched and rolled each
-    frame by N(0, σ) with σ = the measured per-pair change of ``row`` (a real run's
-    :func:`motion_row`) over √2 — independent draws whose change from frame to frame has the
-    measured spread (smoother real motion would shake the detector less: an upper bound) — and
-    on the real PD run's left lens (with ``real_root``)."""
+    ``frames`` left frames of the recorded ``pd_train``: as they are, and once per seed of
+    ``seeds`` pitched and rolled each frame (:func:`shake_frame`, ``make_rng(seed,
+    "camera-shake")`` as :func:`shaken`) by N(0, σ) with σ = the measured per-pair change of
+    ``row`` (a real run's :func:`lib.study.camera_motion.motion_row`) over √2 — independent draws
+    whose change from frame to frame has the measured spread (smoother real motion would shake
+    the detector less: an upper bound); first the real PD run's left lens (with ``real_root``).
+    The signature's jitters move in steps (e is found to half a pixel), so one draw can land a
+    step either way: the draws show how far."""
     from lib.data.real import read_real_folder
     from lib.data.sources import load_logs
-    from lib.study import disturbance_probe as dp
+    from lib.study.disturbance_probe import signature
     from lib.study.format_study import real_format
     from lib.study.recording import ensure_datasets
     pitch, roll = per_frame_sigma(row)
     log = load_logs(ensure_datasets(config.get_profile())["pd_train"][:1], "left")[0]
     order = np.argsort(log.stamps_ns, kind="stable")[:frames]
     images, stamps = log.images[order], log.stamps_ns[order] / 1e9
-    rp, rr = config.make_rng(seed, "disturbance", "pitch"), config.make_rng(seed, "disturbance", "roll")
-    shaken = real_format(np.stack([dp.disturb(dp.disturb(im, "pitch", pitch, rp), "roll", roll, rr)
-                                   for im in images]))
-    rows = [{"source": "sim pd_train", "pitch_deg": 0.0, "roll_deg": 0.0, **dp.signature(real_format(images), stamps)},
-            {"source": f"sim pd_train + the shake of the {row['source']}", "pitch_deg": pitch, "roll_deg": roll,
-             **dp.signature(shaken, stamps)}]
+    rows = [{"source": "sim pd_train", "seed": None, "pitch_deg": 0.0, "roll_deg": 0.0,
+             **signature(real_format(images), stamps)}]
+    for seed in seeds:
+        rng = config.make_rng(seed, "camera-shake")
+        moved = real_format(np.stack([shake_frame(im, *draw_angles(rng, pitch, roll)) for im in images]))
+        rows.append({"source": f"sim pd_train + the shake of the {row['source']}, draw {seed}", "seed": seed,
+                     "pitch_deg": pitch, "roll_deg": roll, **signature(moved, stamps)})
     if real_root:
         real = read_real_folder(Path(real_root) / config.REAL_TRAIN_DIRS[0], "left")
         o = np.argsort(real.stamps_ns, kind="stable")
-        rows.insert(0, {"source": "real PD run", "pitch_deg": None, "roll_deg": None,
-                        **dp.signature(real.images[o], real.stamps_ns[o] / 1e9)})
+        rows.insert(0, {"source": "real PD run", "seed": None, "pitch_deg": None, "roll_deg": None,
+                        **signature(real.images[o], real.stamps_ns[o] / 1e9)})
     return rows
 
 

@@ -10,10 +10,7 @@ then the real files' format, :func:`lib.study.format_study.real_format`):
 - ``tape_saturation``: the red tape's saturation times a smooth random field (a 9x16 grid of
   N(1, ``level``), bicubic), drawn anew each frame: a sheen that flickers;
 - ``roll``: the image rotated about the principal point by N(0, ``level``) degrees each frame:
-  a camera that shakes;
-- ``pitch``: the image moved vertically by fy·tan(N(0, ``level``) degrees) each frame (a camera
-  that nods; not in :data:`LEVELS`, :mod:`lib.study.camera_motion` applies it at the measured
-  size).
+  a camera that shakes.
 
 The signature (:func:`signature`): the e jitter and the jitter of the contour's top row (the
 detector view's statistic), the tape's median S jitter, and correlations of the frame-to-frame
@@ -43,7 +40,7 @@ from lib.study.format_study import real_format
 from lib.study.realstats import frame_flicker
 from lib.study.recording import ensure_datasets
 
-KINDS = ("chroma", "tape_saturation", "roll", "pitch")
+KINDS = ("chroma", "tape_saturation", "roll")
 """The disturbances :func:`disturb` knows."""
 LEVELS = {"chroma": (3.0, 6.0, 12.0), "tape_saturation": (0.1, 0.2), "roll": (0.3, 0.6, 1.0)}
 """Levels of each kind in :func:`probe_rows` (grey levels; field std; degrees)."""
@@ -67,11 +64,6 @@ def disturb(frame: np.ndarray, kind: str, level: float, rng: np.random.Generator
     if kind == "chroma":
         noisy = frame.astype(np.float32) + rng.normal(0.0, level, frame.shape).astype(np.float32)
         return np.clip(np.round(noisy), 0, 255).astype(np.uint8)
-    if kind == "pitch":
-        from lib.sim.camera import GEOMETRY
-        dy = GEOMETRY.fy * math.tan(math.radians(float(rng.normal(0.0, level))))
-        M = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, dy]])
-        return cv2.warpAffine(frame, M, frame.shape[1::-1], flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     if kind == "roll":
         h, w = frame.shape[:2]
         M = cv2.getRotationMatrix2D((w / 2, h / 2), float(rng.normal(0.0, level)), 1.0)
