@@ -175,3 +175,15 @@ def test_frame_flicker_sees_a_white_balance_wobble():
     assert steady["frames"] == 40 and steady["floor_b_minus_r_jitter"] == pytest.approx(0.0, abs=1e-9)
     wobble = R.frame_flicker(R.channel_flicker(crops, 0.02, seed=1), t)
     assert wobble["floor_b_minus_r_jitter"] > 0.5 and wobble["floor_s_jitter"] > 0.1
+
+
+def test_texture_bands_tell_a_plain_band_from_a_textured_one():
+    rng = np.random.default_rng(0)
+    crops = rng.integers(0, 255, (3, 224, 224, 3)).astype(np.uint8)
+    crops[:, :20] = 110                                    # a plain band on top, as a flat wall
+    rows = R.texture_bands(crops)
+    assert [r["band"] for r in rows] == ["0-16", "16-40", "40-100", "100-160", "160-200"]
+    assert rows[0]["edge_share"] == 0.0 and rows[0]["row_std"] == 0.0
+    assert all(r["edge_share"] > 0.2 and r["row_std"] > 40 for r in rows[1:])
+    with pytest.raises(ConfigError, match="texture_bands: expected"):
+        R.texture_bands(np.zeros((2, 360, 640, 3), np.uint8))

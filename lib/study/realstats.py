@@ -176,6 +176,30 @@ def frame_flicker(crops, stamps_s) -> dict:
             "tape_s_jitter": frame_jitter(ts, stamps_s)}
 
 
+TEXTURE_BANDS = ((0, 16), (16, 40), (40, 100), (100, 160), (160, 200))
+"""Crop-row bands of :func:`texture_bands`, far to near (the first: the rows the renderer's right
+lens draws as plain wall, docs/DECISIONS.md "A plain band atop the right lens's crops")."""
+
+
+def texture_bands(crops, bands=TEXTURE_BANDS) -> list[dict]:
+    """How much structure each band of crop rows holds, over 224x224 BGR crops (simulated frames
+    through the real files' format first): per band the median over frames of the share of Canny
+    edge pixels (thresholds 50 / 150, columns 10-214) and of the grey level's std along a row
+    (median over the band's rows)."""
+    crops = np.asarray(crops)
+    if crops.ndim != 4 or crops.shape[1:] != (S, S, 3):
+        raise ConfigError(f"texture_bands: expected (N, {S}, {S}, 3) crops, got shape {crops.shape}")
+    edges, stds = [], []
+    for img in crops:
+        grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        e = cv2.Canny(grey, 50, 150)[:, 10:S - 10] > 0
+        row_sd = grey[:, 10:S - 10].astype(np.float32).std(axis=1)
+        edges.append([e[a:b].mean() for a, b in bands])
+        stds.append([np.median(row_sd[a:b]) for a, b in bands])
+    e, sd = np.median(edges, axis=0), np.median(stds, axis=0)
+    return [{"band": f"{a}-{b}", "edge_share": float(x), "row_std": float(y)} for (a, b), x, y in zip(bands, e, sd)]
+
+
 def channel_flicker(images, sigma: float, seed: int = 0) -> np.ndarray:
     """``images`` ((N, H, W, 3) uint8 BGR) with the blue and red channels of each frame scaled by
     gains drawn from N(1, sigma) (``make_rng(seed, "channel-flicker")``, one pair per frame): a
