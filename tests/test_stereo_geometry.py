@@ -115,6 +115,29 @@ def test_right_lens_shift_moves_only_the_right_lens_and_is_undone():
                 pass
 
 
+def test_walls_above_crops_texture_the_right_lens_top_rows_and_are_undone():
+    from lib.sim import camera as simcam
+    from lib.sim.camera import camera_for
+    from lib.study.realstats import texture_bands
+    trk = load_track("paper")
+    poses = [trk.pose(s) for s in np.linspace(0.0, trk.length, 6, endpoint=False)]
+
+    def crops(lens):
+        cam = camera_for(trk)
+        return real_format(np.stack([cam.render(*p, lens, rng=np.random.default_rng(0)) for p in poses]))
+    before = crops("right")
+    assert texture_bands(before)[0]["row_std"] < 3.0                 # the plain band
+    with sg.walls_above_crops(0.8):
+        inside = crops("right")
+        assert simcam.WALL_ROW0 == 140
+    top = texture_bands(inside)[0]
+    assert top["row_std"] > 20.0 and top["edge_share"] > 0.02
+    assert simcam.WALL_ROW0 == 165 and np.array_equal(crops("right"), before)
+    with pytest.raises(ConfigError, match="walls_above_crops: top"):
+        with sg.walls_above_crops(0.5):
+            pass
+
+
 def test_fit_stereo_recovers_exact_synthetic_matches_despite_outliers():
     rng = np.random.default_rng(0)
     du, dv = (-60.0, 0.44, 0.02), (17.0, -0.002, 0.008)

@@ -306,6 +306,62 @@ def right_lens_shift(px: float):
         cam.StereoCamera.render = original
 
 
+WALL_PROBE_FADE_M = (0.6, 0.7)
+"""Heights (m) between which :func:`walls_above_crops`'s walls fade into the plain wall."""
+
+
+@contextlib.contextmanager
+def walls_above_crops(top_m: float | None, row0: int = 140):
+    """A probe: inside the block every new :class:`lib.sim.camera.StereoCamera` of this process
+    draws the room's walls up to ``top_m`` m (``lib.sim.texture.WALL_TOP``: 0.4 m) and from frame
+    row ``row0`` of the left lens down (``lib.sim.camera.WALL_ROW0``: 165; the right lens's moves
+    with its principal point), and its furniture reaches higher: every column of the walls'
+    texture above 0.2 m repeats its colour at 0.2 m (the renderer fades it into the plain wall
+    above 0.3 m) and fades between :data:`WALL_PROBE_FADE_M`. Neither lens's crop (rows 180:360)
+    then shows the plain band the renderer paints above its walls (docs/DECISIONS.md, "A plain
+    band atop the right lens's crops"). The floor is the same (the walls are the texture's last
+    random draw). The texture and camera caches are emptied on entry and on exit. None:
+    unchanged. Restored on exit."""
+    from lib.sim import camera as cam
+    from lib.sim import texture as tx
+    if top_m is None:
+        yield
+        return
+    if not (isinstance(top_m, (int, float)) and math.isfinite(top_m) and WALL_PROBE_FADE_M[1] <= top_m <= 3.0):
+        raise ConfigError(f"walls_above_crops: top {top_m!r} m outside {WALL_PROBE_FADE_M[1]:g}..3")
+    if not (isinstance(row0, int) and 0 <= row0 <= cam.WALL_ROW0):
+        raise ConfigError(f"walls_above_crops: row {row0!r} outside 0..{cam.WALL_ROW0}")
+    saved = (tx.WALL_TOP, cam.WALL_ROW0, tx.render_floor, tx.render_walls)
+    render_floor, render_walls = saved[2], saved[3]
+
+    def taller_floor(*args, **kwargs):
+        tex = render_floor(*args, **kwargs)
+        tex.wall_top = float(top_m)
+        return tex
+
+    def taller_walls(perimeter, rng):
+        img = render_walls(perimeter, rng).astype(np.float32)     # rows: top_m high, 1 row per WALL_RES
+        z = top_m - (np.arange(img.shape[0]) + 0.5) * tx.WALL_RES
+        k = int(np.argmin(np.abs(z - 0.2)))                          # the row at 0.2 m, not yet faded
+        img[z > 0.2] = img[k]
+        lo, hi = WALL_PROBE_FADE_M
+        fade = np.clip((z - lo) / (hi - lo), 0, 1)[:, None, None]
+        img = img * (1 - fade) + np.asarray(tx.WALL_BGR, np.float32) * fade
+        return np.clip(np.round(img), 0, 255).astype(np.uint8)
+
+    def empty():
+        tx._CACHE.clear()
+        cam._CAMERAS.clear()
+
+    tx.WALL_TOP, cam.WALL_ROW0, tx.render_floor, tx.render_walls = float(top_m), row0, taller_floor, taller_walls
+    empty()
+    try:
+        yield
+    finally:
+        tx.WALL_TOP, cam.WALL_ROW0, tx.render_floor, tx.render_walls = saved
+        empty()
+
+
 def real_fit(real_root=None, frames: int = 400, boot: int = 12, data: dict | None = None) -> dict:
     """The fit of both real training folders' pairs together (the probes' values). ``data``:
     {folder: :func:`folder_data`} already measured (None: measured here under ``real_root``)."""

@@ -38,7 +38,7 @@ from lib.errors import ConfigError, DataError, one_line
 from lib.io import atomic_write
 from lib.study.calibration_features import check_fit_folder
 from lib.study.stereo_geometry import (corrected, fit_data, folder_data, implied_geometry, real_fit,
-                                       right_lens_shift, set_stereo)
+                                       right_lens_shift, set_stereo, walls_above_crops)
 
 EXPORT_PATH = Path(__file__).resolve().parents[2] / "docs" / "studies" / "stereo_geometry.json"
 """Where ``--export`` writes the study."""
@@ -89,8 +89,8 @@ def _lens_scores(ckpt: Path, root: Path, profile) -> dict:
 
 def run_probe(name: str, spec: dict, profile=None, real_root=None, progress: bool = True,
               seed: int | None = None) -> dict:
-    """Record the profile's training sets with ``spec`` (``right_shift_px``, optional ``height_m``
-    and ``tape_width_m``), train the calibration ablation's CNN-LSTM on them at training ``seed``
+    """Record the profile's training sets with ``spec`` (``right_shift_px``, optional ``height_m``,
+    ``tape_width_m`` and ``wall_top_m``, :func:`lib.study.stereo_geometry.walls_above_crops`), train the calibration ablation's CNN-LSTM on them at training ``seed``
     (None: the profile's) and score it on the real test folder (both lenses, each lens) and the
     October folder -> one row (:func:`lib.study.timing_study.study_row`'s, plus ``probe``)."""
     from lib.sim.camera import GEOMETRY
@@ -103,7 +103,7 @@ def run_probe(name: str, spec: dict, profile=None, real_root=None, progress: boo
                 tape_width_m=spec.get("tape_width_m"))
 
     def make_sets(p):
-        with right_lens_shift(spec.get("right_shift_px", 0.0)):
+        with right_lens_shift(spec.get("right_shift_px", 0.0)), walls_above_crops(spec.get("wall_top_m")):
             return ensure_datasets(p, root=config.data_dir() / p.name / "stereo_probe" / tag, undo=undo)
     seed = profile.seed if seed is None else int(seed)
     row = ts.study_row(tag, f"the stereo probe {name}", make_sets, tag, profile, root, progress, seed)
