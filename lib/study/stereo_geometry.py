@@ -319,8 +319,8 @@ def walls_above_crops(top_m: float | None, row0: int = 140):
     texture above 0.2 m repeats its colour at 0.2 m (the renderer fades it into the plain wall
     above 0.3 m) and fades between :data:`WALL_PROBE_FADE_M`. Neither lens's crop (rows 180:360)
     then shows the plain band the renderer paints above its walls (docs/DECISIONS.md, "A plain
-    band atop the right lens's crops"). The floor is the same (the walls are the texture's last
-    random draw). The texture and camera caches are emptied on entry and on exit. None:
+    band atop the right lens's crops"). The floor's texture is the same (the walls are the
+    texture's last random draw); its mirror images of the walls change with them. The texture and camera caches are emptied on entry and on exit. None:
     unchanged. Restored on exit."""
     from lib.sim import camera as cam
     from lib.sim import texture as tx
