@@ -75,18 +75,16 @@ def shaken(pitch_deg: float, roll_deg: float, seed: int = 0):
 def label_probe(row: dict, frames: int = 400, seeds=(0, 1, 2), record_seed: int = 0) -> list[dict]:
     """What the measured shake of ``row`` (a real run's
     :func:`lib.study.camera_motion.motion_row`; σ per frame = the per-pair change over √2) does to
-    the simulated PD's labels: a PD set of ``frames`` paired frames per direction (ccw from the
-    start, cw from half a lap; real timing; paper track; 0.6 m/s; recording seed
-    ``record_seed``) recorded as calibrated, then inside :func:`shaken` once per shake seed of
+    the simulated PD's labels: the probes' PD sets (:func:`lib.study.tape_ahead.pd_probe_runs`,
+    ``frames`` per direction, recording seed ``record_seed``) recorded as calibrated, then inside :func:`shaken` once per shake seed of
     ``seeds`` -> per run the pooled label statistics (:func:`lib.study.realstats.label_stats`)
     and the detector's e jitter on the left frames in the real files' format
     (:func:`lib.study.timing_study.detector_jitter`)."""
     import tempfile
-    from lib.data.sources import load_logs
     from lib.study.experts import pool_stats
     from lib.study.format_study import real_format
     from lib.study.realstats import label_stats
-    from lib.study.recording import RecordSpec, record_set
+    from lib.study.tape_ahead import pd_probe_runs
     from lib.study.timing_study import detector_jitter
     pitch, roll = per_frame_sigma(row)
     runs = [("as calibrated", None, 0.0, 0.0)] + [(f"the shake of the {row['source']}, draw {k}", k, pitch, roll)
@@ -95,13 +93,9 @@ def label_probe(row: dict, frames: int = 400, seeds=(0, 1, 2), record_seed: int 
     for name, seed, p, r in runs:
         stats, jit = [], []
         with tempfile.TemporaryDirectory(prefix="camera-shake-") as tmp, shaken(p, r, seed or 0):
-            for i, (direction, start) in enumerate((("ccw", 0.0), ("cw", 0.5))):
-                spec = RecordSpec(f"pd_{direction}", "pd", frames, direction, start, record_seed + 10 * i)
-                for log in load_logs(record_set(spec, Path(tmp) / direction), camera="left"):
-                    o = np.argsort(log.stamps_ns, kind="stable")
-                    stats.append(label_stats(log.stamps_ns[o] / 1e9, log.steering[o]))
-                    jit.append(detector_jitter(real_format(log.images[o]), log.stamps_ns[o] / 1e9,
-                                               real=True)["robust_sd_d2_px"])
+            for _, stamps, labels, images in pd_probe_runs(Path(tmp), frames, record_seed):
+                stats.append(label_stats(stamps, labels))
+                jit.append(detector_jitter(real_format(images), stamps, real=True)["robust_sd_d2_px"])
         pooled = pool_stats(stats)
         out.append({"probe": name, "seed": seed, "pitch_deg": p, "roll_deg": r, "mean_abs_rate": pooled["mean_abs_rate"],
                     "ac_0.2s": pooled["ac_0.2s"], "std": pooled["std"], "e_jitter_px": float(np.mean(jit))})

@@ -336,6 +336,20 @@ def _labels(stamps_s, labels_rad) -> dict:
     return {"mean_abs_rate": s["mean_abs_rate"], "ac_0.2s": s["ac_0.2s"]}
 
 
+def pd_probe_runs(folder: Path, frames: int = 400, seed: int = 0, undo=None):
+    """The probes' PD sets: ``frames`` paired frames per direction (ccw from the start, cw from
+    half a lap; real timing; paper track; 0.6 m/s; recording seeds ``seed`` and ``seed`` + 10),
+    recorded under ``folder`` (with ``undo``, a :class:`lib.study.recording.Undo`) -> per
+    direction and bag ``(direction, stamps s, labels rad, images)``, left lens, in time order."""
+    from lib.study.recording import RecordSpec, record_set
+    for i, (direction, start) in enumerate((("ccw", 0.0), ("cw", 0.5))):
+        bags = record_set(RecordSpec(f"pd_{direction}", "pd", frames, direction, start, seed + 10 * i),
+                          Path(folder) / direction, undo=undo)
+        for log in load_logs(bags, camera="left"):
+            order = np.argsort(log.stamps_ns, kind="stable")
+            yield direction, log.stamps_ns[order] / 1e9, log.steering[order], log.images[order]
+
+
 def probe_rows(frames: int = 400, probes=PROBES, seed: int = 0) -> list[dict]:
     """Per probe of ``probes``: a PD set of ``frames`` paired frames per direction (ccw from the
     start, cw from half a lap; real timing; paper track; 0.6 m/s) recorded inside
@@ -343,7 +357,6 @@ def probe_rows(frames: int = 400, probes=PROBES, seed: int = 0) -> list[dict]:
     on average) and the label statistics of both runs pooled."""
     from lib.study.experts import pool_stats
     from lib.study.format_study import real_format
-    from lib.study.recording import RecordSpec, record_set
     rows = []
     for probe in probes:
         changes = {k: v for k, v in probe.items() if k not in ("name", "roi_top", "pitch_deg")}
@@ -351,16 +364,11 @@ def probe_rows(frames: int = 400, probes=PROBES, seed: int = 0) -> list[dict]:
         with (tempfile.TemporaryDirectory(prefix="tape-ahead-") as tmp, car_changes(**changes),
               detector_top(probe.get("roi_top"))):
             stats, follow = [], None
-            for i, (direction, start) in enumerate((("ccw", 0.0), ("cw", 0.5))):
-                bags = record_set(RecordSpec(f"pd_{direction}", "pd", frames, direction, start, seed + 10 * i),
-                                  Path(tmp) / direction, undo=undo)
-                for log in load_logs(bags, camera="left"):
-                    order = np.argsort(log.stamps_ns, kind="stable")
-                    stamps, lab = log.stamps_ns[order] / 1e9, log.steering[order]
-                    stats.append(label_stats(stamps, lab))
-                    if direction == "ccw" and follow is None:
-                        crops = real_format(log.images[order])
-                        follow = {**follow_stats(crops, lab, stamps), **_speed(crops, stamps)}
+            for direction, stamps, lab, images in pd_probe_runs(Path(tmp), frames, seed, undo):
+                stats.append(label_stats(stamps, lab))
+                if direction == "ccw" and follow is None:
+                    crops = real_format(images)
+                    follow = {**follow_stats(crops, lab, stamps), **_speed(crops, stamps)}
         pooled = pool_stats(stats)
         rows.append({"source": f"sim PD, {probe['name']}", **changes, "roi_top": probe.get("roi_top"),
                      "pitch_deg": probe.get("pitch_deg"), **follow,
