@@ -71,7 +71,7 @@ def probe_specs(fit: dict, sim_fit: dict | None = None) -> dict:
     return specs
 
 
-def _scoring_root(real_root) -> Path:
+def scoring_root(real_root) -> Path:
     """``real_root`` or the configured real-data root (ConfigError when neither is set)."""
     root = real_root or config.real_data_root()
     if root is None:
@@ -79,7 +79,7 @@ def _scoring_root(real_root) -> Path:
     return Path(root)
 
 
-def _lens_scores(ckpt: Path, root: Path, profile) -> dict:
+def lens_scores(ckpt: Path, root: Path, profile) -> dict:
     """Sim-to-real MSE of a checkpoint on each lens of the real test folder, rad²."""
     from lib.study.protocol import real_results
     res = real_results(ckpt, Path(root), profile)
@@ -97,7 +97,7 @@ def run_probe(name: str, spec: dict, profile=None, real_root=None, progress: boo
     from lib.study import timing_study as ts
     from lib.study.recording import Undo, ensure_datasets
     profile = profile or config.get_profile()
-    root = _scoring_root(real_root)
+    root = scoring_root(real_root)
     tag = "stereo-" + "_".join(f"{k}{v:g}" for k, v in sorted(spec.items()))
     undo = Undo(geometry=replace(GEOMETRY, height=spec["height_m"]) if "height_m" in spec else None,
                 tape_width_m=spec.get("tape_width_m"))
@@ -107,7 +107,7 @@ def run_probe(name: str, spec: dict, profile=None, real_root=None, progress: boo
             return ensure_datasets(p, root=config.data_dir() / p.name / "stereo_probe" / tag, undo=undo)
     seed = profile.seed if seed is None else int(seed)
     row = ts.study_row(tag, f"the stereo probe {name}", make_sets, tag, profile, root, progress, seed)
-    return {"probe": name, **spec, **row, **_lens_scores(ts.row_checkpoint(profile, tag, seed), root, profile)}
+    return {"probe": name, **spec, **row, **lens_scores(ts.row_checkpoint(profile, tag, seed), root, profile)}
 
 
 def calibrated_row(profile=None, real_root=None, progress: bool = True, seed: int | None = None) -> dict:
@@ -115,11 +115,11 @@ def calibrated_row(profile=None, real_root=None, progress: bool = True, seed: in
     scored as :func:`run_probe` scores (:func:`lib.study.timing_study.calibrated_row`)."""
     from lib.study import timing_study as ts
     profile = profile or config.get_profile()
-    root = _scoring_root(real_root)
+    root = scoring_root(real_root)
     seed = profile.seed if seed is None else int(seed)
     row = ts.calibrated_row(profile, root, progress, seed)
     return {"probe": "as calibrated", "right_shift_px": 0.0, **row,
-            **_lens_scores(ts.row_checkpoint(profile, None, seed), root, profile)}
+            **lens_scores(ts.row_checkpoint(profile, None, seed), root, profile)}
 
 
 def height_checks(heights_m: dict, real_root, profile=None) -> list[dict]:

@@ -1,0 +1,190 @@
+"""Does the sim-to-real CNN-LSTM read the tape, or learn its track? Training sets spread over
+several layouts (a side study of issue 12's sim-to-real figure of merit).
+
+The profile's training sets are driven on one layout, the paper track; the real-track study
+(:mod:`lib.study.real_track`) recorded them on the layout the real car drove instead, and the
+model trained there read the real frames worse. Scored on the other layout's simulated
+``pd_test``, both models are many times worse than on their own: a model trained on one layout
+learns that layout. :func:`variety_sets` records the same sets (the same frame counts, experts,
+timing and appearance) with each set cut into equal parts, one per layout of a list, and
+:func:`run_probe` trains the calibration ablation's CNN-LSTM on them and scores it as every
+probe (the real test folder, both lenses and each lens; the October folder; the sets' label
+statistics). The layouts are tracks of :func:`lib.sim.trackgen.random_tracks` (seeded with
+:data:`TRACK_SEED`, none of notebook 05's unseen ones), optionally with the paper track and the
+reconstructed real track. :func:`real_track_probe` records them on the reconstructed track
+alone, optionally with a steering trim (``--real-track``).
+
+``python -m lib.study.track_variety [--random 4] [--with paper real_feb] [--real-track [--trim R]]
+[--calibrated] [--seeds 0 1] [--export]`` prints one JSON row per probe and seed (``--export`` merges them into
+``docs/studies/real_track.json``'s ``probes``).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+from lib import config
+from lib.errors import ConfigError, one_line
+
+TRACK_SEED = 4242
+"""Seed of :func:`lib.sim.trackgen.random_tracks` for the probe's layouts."""
+NAMED = ("paper", "real_feb")
+"""Layouts :func:`layouts` may add to the random ones: the paper track and the reconstructed one."""
+
+
+def layouts(n_random: int = 4, named: tuple = ()) -> list[Path]:
+    """Track files of ``n_random`` random layouts and the ``named`` ones (of :data:`NAMED`), under
+    ``<data dir>/tracks`` (written once; :func:`lib.study.real_track.track_file`)."""
+    from lib.sim.trackgen import random_tracks
+    from lib.study.real_track import track_file
+    bad = [n for n in named if n not in NAMED]
+    if bad or not (isinstance(n_random, int) and 0 <= n_random <= 16) or n_random + len(named) < 1:
+        raise ConfigError(f"track_variety: {n_random!r} random layouts (0..16) and named {list(named)} "
+                          f"(of {', '.join(NAMED)}): need at least one layout")
+    docs = [t.to_dict() for t in random_tracks(n_random, TRACK_SEED)]
+    paths = [track_file(d) for d in docs]
+    for name in named:
+        if name == "paper":
+            paths.append(Path(config.ROOT / "lib" / "sim" / "tracks" / "paper.json"))
+        else:
+            paths.append(track_file())
+    return paths
+
+
+def variety_sets(profile, tracks: list[Path], root: Path) -> dict[str, list[Path]]:
+    """The profile's sets (:func:`lib.study.recording.record_specs`) with each set's frames cut
+    into ``len(tracks)`` equal parts (rounded up), part k recorded on ``tracks[k]`` with the
+    recording seeds shifted by 1000 k, under ``root/<k>`` (reused while current) ->
+    {set name: every part's bags}."""
+    from lib.study.recording import ensure_datasets
+    n = len(tracks)
+    sets: dict[str, list[Path]] = {}
+    for k, track in enumerate(tracks):
+        part = replace(profile, pd_train_frames=math.ceil(profile.pd_train_frames / n),
+                       pd_test_frames=math.ceil(profile.pd_test_frames / n),
+                       human_frames=math.ceil(profile.human_frames / n), seed=profile.seed + 1000 * k)
+        for name, bags in ensure_datasets(part, track=str(track), root=Path(root) / str(k)).items():
+            sets.setdefault(name, []).extend(bags)
+    return sets
+
+
+def run_probe(n_random: int = 4, named: tuple = (), profile=None, real_root=None, progress: bool = True,
+              seed: int | None = None) -> dict:
+    """Record :func:`variety_sets` on :func:`layouts`, train the calibration ablation's CNN-LSTM
+    on them at training ``seed`` (None: the profile's) and score it: one row in the format of
+    :func:`lib.study.stereo_study.run_probe`, with the layouts' names and lengths."""
+    from lib.sim.track import load_track
+    from lib.study import timing_study as ts
+    from lib.study.stereo_study import lens_scores, scoring_root
+    profile = profile or config.get_profile()
+    root = scoring_root(real_root)
+    tracks = layouts(n_random, tuple(named))
+    tag = f"layouts-{n_random}random" + "".join(f"+{n}" for n in named)
+    seed = profile.seed if seed is None else int(seed)
+
+    def make_sets(p):
+        return variety_sets(p, tracks, config.data_dir() / p.name / "track_probe" / tag)
+    row = ts.study_row(tag, f"the sets spread over {len(tracks)} layouts", make_sets, tag, profile, root,
+                       progress, seed)
+    info = [load_track(str(t)) for t in tracks]
+    return {"probe": tag, "layouts": [t.name for t in info], "layout_lengths_m": [round(t.length, 2) for t in info],
+            **row, **lens_scores(ts.row_checkpoint(profile, tag, seed), root, profile)}
+
+
+def real_track_probe(profile=None, real_root=None, progress: bool = True, seed: int | None = None,
+              track_doc: dict | None = None, offset_rad: float = 0.0) -> dict:
+    """The profile's training sets recorded on the reconstructed track (:func:`track_file`; under
+    ``data/<profile>/track_probe/<name>``), the calibration ablation's CNN-LSTM trained on them at
+    training ``seed`` (None: the profile's) and scored on the real test folder (both lenses, each
+    lens) and the October folder, with the recorded sets' label statistics: one row in the
+    format of :func:`lib.study.stereo_study.run_probe`. ``offset_rad``: the cars' steering trim
+    while recording (:func:`lib.study.tape_ahead.car_changes`; + the wheels point right of the
+    command, so the command that drives straight is ``offset_rad``)."""
+    from lib.study import timing_study as ts
+    from lib.study.recording import ensure_datasets
+    from lib.study.stereo_study import lens_scores, scoring_root
+    profile = profile or config.get_profile()
+    root = scoring_root(real_root)
+    from lib.study.real_track import track_file
+    path = track_file(track_doc)
+    from lib.study.tape_ahead import car_changes
+    name = path.stem + (f"_trim{offset_rad:+.3f}" if offset_rad else "")
+    tag = "track-" + name
+
+    def make_sets(p):
+        with car_changes(offset_rad=offset_rad):
+            return ensure_datasets(p, track=str(path), root=config.data_dir() / p.name / "track_probe" / name)
+    seed = profile.seed if seed is None else int(seed)
+    trim = f", the steering trimmed {offset_rad:+.3f} rad" if offset_rad else ""
+    row = ts.study_row(tag, f"the sets recorded on the reconstructed track {path.stem}{trim}", make_sets, tag,
+                       profile, root, progress, seed)
+    return {"probe": f"track {name}", "offset_rad": offset_rad, **row,
+            **lens_scores(ts.row_checkpoint(profile, tag, seed), root, profile)}
+
+
+def probe_table(probes: list[dict], real: dict | None = None) -> list[dict]:
+    """The probe rows as the notebook's table: sim-to-real MSE (rad²) on the real test folder
+    (both lenses, each lens) and the October folder, and the recorded sets' label statistics,
+    after the real runs' (``real``: {"pd": ..., "person": ...} of
+    :func:`lib.study.realstats.label_stats`; None or missing: no real row)."""
+    def rate(row, kind):
+        return f"{row[f'{kind}_rate_rad_s']:.2f} / {row[f'{kind}_ac_0.2s']:.2f}"
+    out = []
+    if real and "pd" in real and "person" in real:
+        out.append({"training sets": "real runs (labels only)", "seed": "", "test MSE": "", "test left": "",
+                    "test right": "", "October MSE": "",
+                    "PD rate rad/s / ac 0.2 s": f"{real['pd']['mean_abs_rate']:.2f} / {real['pd']['ac_0.2s']:.2f}",
+                    "person rate / ac": f"{real['person']['mean_abs_rate']:.2f} / {real['person']['ac_0.2s']:.2f}"})
+    for r in sorted(probes, key=lambda r: (r["probe"] != "as calibrated", r["probe"], r["seed"])):
+        out.append({"training sets": "paper track (as calibrated)" if r["probe"] == "as calibrated" else r["probe"],
+                    "seed": r["seed"], "test MSE": f"{r['test_mse_rad2']:.2e}",
+                    "test left": f"{r['test_left_mse_rad2']:.2e}", "test right": f"{r['test_right_mse_rad2']:.2e}",
+                    "October MSE": f"{r['october_mse_rad2']:.2e}", "PD rate rad/s / ac 0.2 s": rate(r, "pd"),
+                    "person rate / ac": rate(r, "person")})
+    return out
+
+
+def main(argv=None) -> int:
+    """``python -m lib.study.track_variety [--random N] [--with NAME ...] [--seeds S ...] [--export]``."""
+    ap = argparse.ArgumentParser(prog="python -m lib.study.track_variety", description=__doc__.splitlines()[0])
+    ap.add_argument("--random", type=int, default=4, help="random layouts (0..16)")
+    ap.add_argument("--with", dest="named", nargs="*", default=[], choices=NAMED, help="named layouts to add")
+    ap.add_argument("--real-track", action="store_true",
+                    help="record on the reconstructed track alone instead of the layouts")
+    ap.add_argument("--trim", type=float, default=0.0, help="steering trim of --real-track's cars, rad")
+    ap.add_argument("--calibrated", action="store_true", help="add the calibrated sets' row at each seed")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0], help="training seeds")
+    ap.add_argument("--export", action="store_true", help="merge the rows into docs/studies/real_track.json")
+    args = ap.parse_args(argv)
+    layouts(args.random, tuple(args.named))          # bad layouts: one line before anything runs
+    if config.real_data_root() is None:
+        raise ConfigError("the layout probes score on the real data: set RACECAR_REAL_DATA")
+    rows = []
+    for seed in args.seeds:
+        if args.calibrated:
+            from lib.study.stereo_study import calibrated_row
+            rows.append(calibrated_row(seed=seed))
+            print(json.dumps(rows[-1]))
+        row = (real_track_probe(seed=seed, offset_rad=args.trim) if args.real_track
+               else run_probe(args.random, tuple(args.named), seed=seed))
+        rows.append(row)
+        print(json.dumps(row))
+    if args.export:
+        from lib.study import real_track as rt
+        doc = rt.load_export()
+        doc["probes"] = rt.merge_probes(doc["probes"], rows)
+        print(rt.write_doc(doc))
+    return 0
+
+
+def _cli(argv=None) -> int:
+    """:func:`main` with the project's one-line errors (exit code 2)."""
+    return one_line(main, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(_cli())
