@@ -56,8 +56,13 @@ def test_probe_table_formats_every_probe():
     real = {"pd": {"mean_abs_rate": 0.72, "ac_0.2s": 0.8}, "person": {"mean_abs_rate": 0.18, "ac_0.2s": 0.88}}
     out = tv.probe_table([row, base], real)
     assert [r["training sets"] for r in out] == ["real runs (labels only)", "paper track (as calibrated)",
-                                                 "layouts-4random"]
+                                                 "4 random layouts"]
+    assert tv.probe_name({"probe": "layouts-4random+paper+real_feb"}) == "4 random + paper track + reconstructed track"
+    assert tv.probe_name({"probe": "track real_feb_trim-0.042", "offset_rad": -0.042}) == "reconstructed track, trim -0.042 rad"
     assert out[2]["test MSE"] == "1.23e-02" and out[2]["PD rate rad/s / ac 0.2 s"] == "0.30 / 0.92"
+    assert out[2]["sim pd_test, paper track"] == ""                 # not scored across layouts
+    row["sim_pd_test_paper_mse_rad2"] = 8.8e-3
+    assert tv.probe_table([row])[0]["sim pd_test, paper track"] == "8.80e-03"
     assert out[0]["PD rate rad/s / ac 0.2 s"] == "0.72 / 0.80"
     assert len(tv.probe_table([row])) == 1
 

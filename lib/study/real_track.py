@@ -21,14 +21,19 @@ again, so its labels repeat with the lap:
 - :func:`centreline`: the laps' mean curvature profile integrated into a closed centreline, the
   curvature capped at :data:`MAX_CURVATURE` (the simulator's tracks keep a radius of at least
   :data:`lib.sim.track.MIN_RADIUS`), the small closing gap spread along the lap;
+- :func:`steering_response`: the yaw rate regressed on the lagged label, whose zero is the
+  command on which the car drives straight (a steering trim);
+- :func:`sim_check`: the method on rendered frames of the reconstructed track, where the truth
+  is known (:func:`check_agreement`);
 - :func:`layout_rows` / :func:`table`: the laps of the two real training runs against the paper
   track and the reconstructed one; :func:`figure`.
 
 ``python -m lib.study.real_track [--export]`` prints one JSON row per run (``--export`` writes
-``docs/studies/real_track.json``, with the reconstructed track; the probes that record training
-sets on it are :mod:`lib.study.track_variety`'s, which add their rows to the same file). The layout is fitted on the real
-PD training run only (``config.REAL_TRAIN_DIRS[0]``; the test folder continues that drive and
-only scores); the person run, recorded a week later, is the check.
+``docs/studies/real_track.json`` with the reconstructed track; the probes that record training
+sets on it belong to :mod:`lib.study.track_variety`, which adds their rows to the same file).
+The layout is fitted on the real PD training run only (``config.REAL_TRAIN_DIRS[0]``; the test
+folder continues that drive and only scores); the person run, recorded a week later, is the
+check.
 """
 from __future__ import annotations
 
@@ -316,17 +321,18 @@ def check_agreement(run: dict, track_doc: dict) -> dict:
 
 
 def export(rows: list[dict], runs: dict, track_doc: dict, probes: list[dict] | None = None,
-           path: Path = EXPORT_PATH, command: str = "") -> Path:
+           path: Path = EXPORT_PATH, command: str = "", extra: dict | None = None) -> Path:
     """Write the layout ``rows`` (:func:`layout_rows`), each real run's lap profiles, the
     reconstructed track and the ``probes`` rows (:func:`lib.study.track_variety.real_track_probe`,
-    :func:`lib.study.track_variety.run_probe`) to ``path`` atomically."""
+    :func:`lib.study.track_variety.run_probe`) and any ``extra`` keys (the probes' ``follow``
+    rows) to ``path`` atomically."""
     from lib.study.recording import data_version
     profile = config.get_profile()
     doc = {"command": command, "profile": profile.name, "data_version": data_version(profile),
            "rows": rows, "track": track_doc,
            "profiles": {name: [np.round(lap["kappa"], 4).tolist() for lap in run["laps"]]
                         for name, run in runs.items()},
-           "probes": probes or []}
+           "probes": probes or [], **(extra or {})}
     return write_doc(doc, path)
 
 
@@ -364,11 +370,14 @@ def track_file(track_doc: dict | None = None, folder: Path | None = None) -> Pat
 
 
 def table(rows: list[dict]) -> list[dict]:
-    """The layout rows as the notebook's table (rounded; units in the names)."""
-    keys = ("source", "lap_s", "length_m", "yaw_per_lap_deg", "closure_m", "full_lock_speed_m_s",
-            "zero_yaw_command_rad", "yaw_per_command", "straight_%", "right_%", "tighter_than_1.4m_%",
-            "kappa_abs_median_1_m", "kappa_abs_p95_1_m", "profile_r_vs_truth")
-    return [{k: (round(r[k], 3) if isinstance(r.get(k), float) else r.get(k, "")) for k in keys} for r in rows]
+    """The layout rows as the notebook's table (formatted; units in the names; blank where a
+    row has no such value)."""
+    fmt = {"lap_s": ".2f", "length_m": ".2f", "yaw_per_lap_deg": ".0f", "closure_m": ".2f",
+           "full_lock_speed_m_s": ".2f", "zero_yaw_command_rad": "+.3f", "yaw_per_command": ".2f",
+           "straight_%": ".1f", "right_%": ".1f", "tighter_than_1.4m_%": ".1f",
+           "kappa_abs_median_1_m": ".2f", "kappa_abs_p95_1_m": ".2f", "profile_r_vs_truth": ".2f"}
+    return [{"source": r["source"], **{k: format(r[k], f) if isinstance(r.get(k), (int, float)) else ""
+                                       for k, f in fmt.items()}} for r in rows]
 
 
 def figure(doc: dict):
@@ -418,8 +427,9 @@ def main(argv=None) -> int:
         print(json.dumps(row))
     if args.export:
         command = "python -m lib.study.real_track" + "".join(f" {a}" for a in (argv or sys.argv[1:]))
-        old = load_export()["probes"] if EXPORT_PATH.is_file() else []
-        print(export(rows, runs, doc, old, command=command))
+        old = load_export() if EXPORT_PATH.is_file() else {}
+        print(export(rows, runs, doc, old.get("probes", []), command=command,
+                     extra={k: old[k] for k in ("follow",) if k in old}))
     return 0
 
 

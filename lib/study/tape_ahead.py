@@ -298,7 +298,7 @@ def real_rows(real_root) -> list[dict]:
     """One :func:`follow_stats` row (with its label statistics) per real training folder, left lens."""
     rows = []
     for name, folder in zip(("real PD run", "real person run"), config.REAL_TRAIN_DIRS):
-        rows.append(_run_row(name, read_real_folder(Path(real_root) / folder, "left")))
+        rows.append(run_row(name, read_real_folder(Path(real_root) / folder, "left")))
     return rows
 
 
@@ -308,11 +308,11 @@ def set_rows(profile=None, names=("pd_train", "human_ccw", "human_cw")) -> list[
     from lib.study.format_study import real_format
     from lib.study.recording import ensure_datasets
     sets = ensure_datasets(profile or config.get_profile())
-    return [_run_row(f"sim {name} (recorded set)", load_logs(sets[name][:1], camera="left")[0], real_format)
+    return [run_row(f"sim {name} (recorded set)", load_logs(sets[name][:1], camera="left")[0], real_format)
             for name in names]
 
 
-def _run_row(source: str, log, to_crops=None) -> dict:
+def run_row(source: str, log, to_crops=None) -> dict:
     """One run's row: :func:`follow_stats`, the label statistics and the floor speed of a DriveLog
     in time order (``to_crops``: a function turning its images into 224x224 crops; None: they are)."""
     order = np.argsort(log.stamps_ns, kind="stable")

@@ -95,56 +95,109 @@ def run_probe(n_random: int = 4, named: tuple = (), profile=None, real_root=None
             **row, **lens_scores(ts.row_checkpoint(profile, tag, seed), root, profile)}
 
 
-def real_track_probe(profile=None, real_root=None, progress: bool = True, seed: int | None = None,
-              track_doc: dict | None = None, offset_rad: float = 0.0) -> dict:
-    """The profile's training sets recorded on the reconstructed track (:func:`track_file`; under
-    ``data/<profile>/track_probe/<name>``), the calibration ablation's CNN-LSTM trained on them at
-    training ``seed`` (None: the profile's) and scored on the real test folder (both lenses, each
-    lens) and the October folder, with the recorded sets' label statistics: one row in the
-    format of :func:`lib.study.stereo_study.run_probe`. ``offset_rad``: the cars' steering trim
-    while recording (:func:`lib.study.tape_ahead.car_changes`; + the wheels point right of the
-    command, so the command that drives straight is ``offset_rad``)."""
-    from lib.study import timing_study as ts
+def real_track_sets(profile, track_doc: dict | None = None, offset_rad: float = 0.0) -> tuple[str, dict]:
+    """The profile's sets recorded on the reconstructed track (:func:`lib.study.real_track.track_file`)
+    under ``data/<profile>/track_probe/<name>`` (reused while current), with the cars' steering
+    trimmed by ``offset_rad`` (:func:`lib.study.tape_ahead.car_changes`; + the wheels point right
+    of the command, so the command that drives straight is ``offset_rad``) -> (name, sets)."""
+    from lib.study.real_track import track_file
     from lib.study.recording import ensure_datasets
+    from lib.study.tape_ahead import car_changes
+    path = track_file(track_doc)
+    name = path.stem + (f"_trim{offset_rad:+.3f}" if offset_rad else "")
+    with car_changes(offset_rad=offset_rad):
+        return name, ensure_datasets(profile, track=str(path), root=config.data_dir() / profile.name / "track_probe" / name)
+
+
+def real_track_probe(profile=None, real_root=None, progress: bool = True, seed: int | None = None,
+                     track_doc: dict | None = None, offset_rad: float = 0.0) -> dict:
+    """:func:`real_track_sets`, the calibration ablation's CNN-LSTM trained on them at training
+    ``seed`` (None: the profile's) and scored on the real test folder (both lenses, each lens)
+    and the October folder, with the recorded sets' label statistics: one row in the format of
+    :func:`lib.study.stereo_study.run_probe`."""
+    from lib.study import timing_study as ts
     from lib.study.stereo_study import lens_scores, scoring_root
     profile = profile or config.get_profile()
     root = scoring_root(real_root)
-    from lib.study.real_track import track_file
-    path = track_file(track_doc)
-    from lib.study.tape_ahead import car_changes
-    name = path.stem + (f"_trim{offset_rad:+.3f}" if offset_rad else "")
+    name, _ = real_track_sets(profile, track_doc, offset_rad)
     tag = "track-" + name
-
-    def make_sets(p):
-        with car_changes(offset_rad=offset_rad):
-            return ensure_datasets(p, track=str(path), root=config.data_dir() / p.name / "track_probe" / name)
     seed = profile.seed if seed is None else int(seed)
     trim = f", the steering trimmed {offset_rad:+.3f} rad" if offset_rad else ""
-    row = ts.study_row(tag, f"the sets recorded on the reconstructed track {path.stem}{trim}", make_sets, tag,
-                       profile, root, progress, seed)
+    row = ts.study_row(tag, f"the sets recorded on the reconstructed track{trim}",
+                       lambda p: real_track_sets(p, track_doc, offset_rad)[1], tag, profile, root, progress, seed)
     return {"probe": f"track {name}", "offset_rad": offset_rad, **row,
             **lens_scores(ts.row_checkpoint(profile, tag, seed), root, profile)}
 
 
+def cross_layout(row: dict, profile=None) -> dict:
+    """A probe row's CNN-LSTM (``row["step"]`` and ``row["seed"]``) scored on simulated frames of
+    other layouts: the ``pd_test`` set of the paper track (the profile's recorded one) and of the
+    reconstructed track (:func:`real_track_sets`), both lenses, MSE rad²."""
+    from lib.learning.evaluate import evaluate_checkpoint
+    from lib.study import timing_study as ts
+    from lib.study.recording import ensure_datasets
+    profile = profile or config.get_profile()
+    ckpt = ts.row_checkpoint(profile, None if row["step"] == "calibrated" else row["step"], int(row["seed"]))
+    tests = {"paper": ensure_datasets(profile)["pd_test"], "real_feb": real_track_sets(profile)[1]["pd_test"]}
+    return {f"sim_pd_test_{k}_mse_rad2": evaluate_checkpoint(ckpt, bags, "both", progress=False)["mse"]
+            for k, bags in tests.items()}
+
+
+def follow_rows(profile=None, names=("pd_train", "human_ccw")) -> list[dict]:
+    """What the labels follow on the reconstructed track: :func:`lib.study.tape_ahead.run_row` of
+    the first bag of each set of ``names`` recorded there (:func:`real_track_sets`, left lens,
+    in the real files' format), as the tape-ahead study's rows of the paper track's sets."""
+    from lib.data.sources import load_logs
+    from lib.study.format_study import real_format
+    from lib.study.tape_ahead import run_row
+    _, sets = real_track_sets(profile or config.get_profile())
+    return [run_row(f"sim {name} on the reconstructed track", load_logs(sets[name][:1], camera="left")[0], real_format)
+            for name in names]
+
+
+def _group(row: dict) -> int:
+    """Table order: the calibrated sets, the reconstructed track's probes, the layouts'."""
+    return 0 if row["probe"] == "as calibrated" else 1 if row["probe"].startswith("track ") else 2
+
+
+def probe_name(row: dict) -> str:
+    """A probe row's training sets in words."""
+    if row["probe"] == "as calibrated":
+        return "paper track (as calibrated)"
+    if row["probe"].startswith("track "):
+        trim = row.get("offset_rad") or 0.0
+        return "reconstructed track" + (f", trim {trim:+.3f} rad" if trim else "")
+    parts = row["probe"].removeprefix("layouts-").replace("random", " random").split("+")
+    names = {"paper": "paper track", "real_feb": "reconstructed track"}
+    return " + ".join(names.get(p, p) for p in parts) + " layouts" * (len(parts) == 1)
+
+
 def probe_table(probes: list[dict], real: dict | None = None) -> list[dict]:
     """The probe rows as the notebook's table: sim-to-real MSE (rad²) on the real test folder
-    (both lenses, each lens) and the October folder, and the recorded sets' label statistics,
+    (both lenses, each lens) and the October folder, the MSE on simulated frames of the paper and
+    the reconstructed track (:func:`cross_layout`), and the recorded sets' label statistics,
     after the real runs' (``real``: {"pd": ..., "person": ...} of
     :func:`lib.study.realstats.label_stats`; None or missing: no real row)."""
     def rate(row, kind):
         return f"{row[f'{kind}_rate_rad_s']:.2f} / {row[f'{kind}_ac_0.2s']:.2f}"
+
+    def sim(row, layout):
+        value = row.get(f"sim_pd_test_{layout}_mse_rad2")
+        return "" if value is None else f"{value:.2e}"
     out = []
     if real and "pd" in real and "person" in real:
         out.append({"training sets": "real runs (labels only)", "seed": "", "test MSE": "", "test left": "",
-                    "test right": "", "October MSE": "",
+                    "test right": "", "October MSE": "", "sim pd_test, paper track": "",
+                    "sim pd_test, reconstructed track": "",
                     "PD rate rad/s / ac 0.2 s": f"{real['pd']['mean_abs_rate']:.2f} / {real['pd']['ac_0.2s']:.2f}",
                     "person rate / ac": f"{real['person']['mean_abs_rate']:.2f} / {real['person']['ac_0.2s']:.2f}"})
-    for r in sorted(probes, key=lambda r: (r["probe"] != "as calibrated", r["probe"], r["seed"])):
-        out.append({"training sets": "paper track (as calibrated)" if r["probe"] == "as calibrated" else r["probe"],
+    for r in sorted(probes, key=lambda r: (_group(r), r["probe"], r["seed"])):
+        out.append({"training sets": probe_name(r),
                     "seed": r["seed"], "test MSE": f"{r['test_mse_rad2']:.2e}",
                     "test left": f"{r['test_left_mse_rad2']:.2e}", "test right": f"{r['test_right_mse_rad2']:.2e}",
-                    "October MSE": f"{r['october_mse_rad2']:.2e}", "PD rate rad/s / ac 0.2 s": rate(r, "pd"),
-                    "person rate / ac": rate(r, "person")})
+                    "October MSE": f"{r['october_mse_rad2']:.2e}",
+                    "sim pd_test, paper track": sim(r, "paper"), "sim pd_test, reconstructed track": sim(r, "real_feb"),
+                    "PD rate rad/s / ac 0.2 s": rate(r, "pd"), "person rate / ac": rate(r, "person")})
     return out
 
 
@@ -176,7 +229,10 @@ def main(argv=None) -> int:
     if args.export:
         from lib.study import real_track as rt
         doc = rt.load_export()
-        doc["probes"] = rt.merge_probes(doc["probes"], rows)
+        doc["probes"] = [r if "sim_pd_test_paper_mse_rad2" in r else {**r, **cross_layout(r)}
+                         for r in rt.merge_probes(doc["probes"], rows)]
+        if "follow" not in doc:
+            doc["follow"] = follow_rows()
         print(rt.write_doc(doc))
     return 0
 
