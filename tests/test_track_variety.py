@@ -67,13 +67,13 @@ def test_probe_table_formats_every_probe():
     assert len(tv.probe_table([row])) == 1
 
 
-@pytest.mark.parametrize("n_random, named", [(-1, ()), (17, ()), (0, ()), (2, ("oval",))])
+@pytest.mark.parametrize("n_random, named", [(-1, ()), (65, ()), (0, ()), (2, ("oval",))])
 def test_bad_layouts_get_one_line(n_random, named, workdir):
     with pytest.raises(ConfigError, match="need at least one layout"):
         tv.layouts(n_random, named)
 
 
 def test_cli_refuses_bad_layouts(workdir, capsys):
-    assert tv._cli(["--random", "20"]) == 2
+    assert tv._cli(["--random", "65"]) == 2
     err = capsys.readouterr().err.strip()
     assert "random layouts" in err and "\n" not in err

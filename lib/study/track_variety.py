@@ -32,6 +32,8 @@ from lib.errors import ConfigError, one_line
 
 TRACK_SEED = 4242
 """Seed of :func:`lib.sim.trackgen.random_tracks` for the probe's layouts."""
+MAX_LAYOUTS = 64
+"""Most random layouts a probe may spread its sets over (each set then has 10-15 frames per layout)."""
 NAMED = ("paper", "real_feb")
 """Layouts :func:`layouts` may add to the random ones: the paper track and the reconstructed one."""
 
@@ -42,8 +44,8 @@ def layouts(n_random: int = 4, named: tuple = ()) -> list[Path]:
     from lib.sim.trackgen import random_tracks
     from lib.study.real_track import track_file
     bad = [n for n in named if n not in NAMED]
-    if bad or not (isinstance(n_random, int) and 0 <= n_random <= 16) or n_random + len(named) < 1:
-        raise ConfigError(f"track_variety: {n_random!r} random layouts (0..16) and named {list(named)} "
+    if bad or not (isinstance(n_random, int) and 0 <= n_random <= MAX_LAYOUTS) or n_random + len(named) < 1:
+        raise ConfigError(f"track_variety: {n_random!r} random layouts (0..{MAX_LAYOUTS}) and named {list(named)} "
                           f"(of {', '.join(NAMED)}): need at least one layout")
     docs = [t.to_dict() for t in random_tracks(n_random, TRACK_SEED)]
     paths = [track_file(d) for d in docs]
@@ -204,7 +206,7 @@ def probe_table(probes: list[dict], real: dict | None = None) -> list[dict]:
 def main(argv=None) -> int:
     """``python -m lib.study.track_variety [--random N] [--with NAME ...] [--seeds S ...] [--export]``."""
     ap = argparse.ArgumentParser(prog="python -m lib.study.track_variety", description=__doc__.splitlines()[0])
-    ap.add_argument("--random", type=int, default=4, help="random layouts (0..16)")
+    ap.add_argument("--random", type=int, default=4, help=f"random layouts (0..{MAX_LAYOUTS})")
     ap.add_argument("--with", dest="named", nargs="*", default=[], choices=NAMED, help="named layouts to add")
     ap.add_argument("--real-track", action="store_true",
                     help="record on the reconstructed track alone instead of the layouts")
