@@ -162,6 +162,12 @@ def _group(row: dict) -> int:
     return 0 if row["probe"] == "as calibrated" else 1 if row["probe"].startswith("track ") else 2
 
 
+def _layout_count(row: dict) -> int:
+    """The number of random layouts of a layout probe's row (0 for the others)."""
+    head = row["probe"].removeprefix("layouts-").split("random")[0]
+    return int(head) if row["probe"].startswith("layouts-") and head.isdigit() else 0
+
+
 def probe_name(row: dict) -> str:
     """A probe row's training sets in words."""
     if row["probe"] == "as calibrated":
@@ -181,7 +187,8 @@ def probe_table(probes: list[dict], real: dict | None = None) -> list[dict]:
     after the real runs' (``real``: {"pd": ..., "person": ...} of
     :func:`lib.study.realstats.label_stats`; None or missing: no real row)."""
     def rate(row, kind):
-        return f"{row[f'{kind}_rate_rad_s']:.2f} / {row[f'{kind}_ac_0.2s']:.2f}"
+        ac = row[f"{kind}_ac_0.2s"]
+        return f"{row[f'{kind}_rate_rad_s']:.2f} / " + (f"{ac:.2f}" if math.isfinite(ac) else "n/a")
 
     def sim(row, layout):
         value = row.get(f"sim_pd_test_{layout}_mse_rad2")
@@ -193,7 +200,7 @@ def probe_table(probes: list[dict], real: dict | None = None) -> list[dict]:
                     "sim pd_test, reconstructed track": "",
                     "PD rate rad/s / ac 0.2 s": f"{real['pd']['mean_abs_rate']:.2f} / {real['pd']['ac_0.2s']:.2f}",
                     "person rate / ac": f"{real['person']['mean_abs_rate']:.2f} / {real['person']['ac_0.2s']:.2f}"})
-    for r in sorted(probes, key=lambda r: (_group(r), r["probe"], r["seed"])):
+    for r in sorted(probes, key=lambda r: (_group(r), _layout_count(r), r["probe"], r["seed"])):
         out.append({"training sets": probe_name(r),
                     "seed": r["seed"], "test MSE": f"{r['test_mse_rad2']:.2e}",
                     "test left": f"{r['test_left_mse_rad2']:.2e}", "test right": f"{r['test_right_mse_rad2']:.2e}",
