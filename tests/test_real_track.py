@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from lib import config
-from lib.errors import ConfigError
+from lib.errors import ConfigError, DataError
 from lib.sim.track import CAR_MIN_RADIUS, MIN_RADIUS, load_track, track_from_dict
 from lib.study import real_track as rt
 
@@ -138,5 +138,8 @@ def test_committed_study_is_complete(tmp_path):
     assert rt.track_file(doc["track"], tmp_path) == path           # unchanged: not written again
     bad = tmp_path / "bad.json"
     bad.write_text("{}")
-    with pytest.raises(Exception, match="not a real-track study"):
+    with pytest.raises(DataError, match="no study rows"):
+        rt.load_export(bad)
+    bad.write_text('{"rows": [{"source": "x", "lap_s": 19.0}]}')
+    with pytest.raises(DataError, match="not a real-track study"):
         rt.load_export(bad)

@@ -342,16 +342,13 @@ def write_doc(doc: dict, path: Path = EXPORT_PATH) -> Path:
 
 
 def load_export(path: Path = EXPORT_PATH) -> dict:
-    """The exported study at ``path``; DataError naming the file when it is missing or malformed."""
-    try:
-        doc = json.loads(Path(path).read_text())
-    except OSError as exc:
-        raise DataError(f"{path}: cannot read the real-track study ({exc.strerror or exc}); "
-                        "run python -m lib.study.real_track --export") from None
-    except json.JSONDecodeError as exc:
-        raise DataError(f"{path}: not JSON ({exc.msg}, line {exc.lineno})") from None
-    if not isinstance(doc, dict) or not {"rows", "track", "profiles"} <= set(doc):
-        raise DataError(f"{path}: not a real-track study (needs rows, track and profiles)")
+    """The exported study at ``path`` (:func:`lib.study.calibration_ablation.recorded_rows`'s
+    checks, plus its track and lap profiles); DataError naming the file when it is missing or
+    malformed."""
+    from lib.study.calibration_ablation import recorded_rows
+    doc = recorded_rows(path, "python -m lib.study.real_track --export", ("source", "lap_s"))
+    if not isinstance(doc.get("track"), dict) or not isinstance(doc.get("profiles"), dict):
+        raise DataError(f"{path}: not a real-track study (needs its track and lap profiles)")
     return doc
 
 
