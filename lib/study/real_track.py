@@ -216,9 +216,14 @@ def run_laps(log, lens: str = "left", frames: int = 0) -> dict:
     t, w = yaw_rate(run_motion(log.images[order], stamps, lens))
     laps = lap_profiles(t, w, period["period_s"])
     scale = float(np.mean([lap["scale"] for lap in laps]))
-    return {"lap_s": period["period_s"], "lap_r": period["r"], "laps": laps,
+    return {"lap_s": period["period_s"], "lap_r": period["r"], "laps": laps, "scale": scale,
             "full_lock_speed_m_s": full_lock_speed(t, w, stamps, labels, scale),
             "speed_m_s": config.SPEED_LOW, "steering": steering_response(t, w, stamps, labels)}
+
+
+def mean_profile(run: dict) -> np.ndarray:
+    """The mean of a run's laps' curvature profiles (1/m, :data:`PROFILE_POINTS` points)."""
+    return np.mean([lap["kappa"] for lap in run["laps"]], axis=0)
 
 
 def profile_stats(kappa, length_m: float) -> dict:
@@ -243,7 +248,7 @@ def reconstruct(run: dict, name: str = "real_feb") -> dict:
     of its laps' profiles as :func:`centreline`, the paper track's widths; validated by loading."""
     from lib.sim.track import MIN_RADIUS, load_track, track_from_dict
     paper = load_track("paper")
-    kappa = np.mean([lap["kappa"] for lap in run["laps"]], axis=0)
+    kappa = mean_profile(run)
     length = run["lap_s"] * run["speed_m_s"]
     k = max(1, int(round(SMOOTH_ARC_M / (length / len(kappa)))))
     kappa = np.convolve(np.concatenate([kappa[-k:], kappa, kappa[:k]]), np.ones(k) / k, "same")[k:-k]
@@ -271,14 +276,13 @@ def layout_rows(runs: dict, track_doc: dict) -> list[dict]:
     from lib.sim.track import load_track, track_from_dict
     rows = []
     for name, run in runs.items():
-        kappa = np.mean([lap["kappa"] for lap in run["laps"]], axis=0)
         rows.append({"source": name, "lap_s": run["lap_s"], "lap_r": run["lap_r"], "laps": len(run["laps"]),
                      "yaw_per_lap_deg": float(np.mean([lap["yaw_deg"] for lap in run["laps"]])),
                      "closure_m": float(np.mean([lap["closure_m"] for lap in run["laps"]])),
                      "full_lock_speed_m_s": run["full_lock_speed_m_s"],
                      "zero_yaw_command_rad": run["steering"]["zero_yaw_command_rad"],
-                     "yaw_per_command": run["steering"]["slope"] * float(np.mean([lap["scale"] for lap in run["laps"]])),
-                     **profile_stats(kappa, run["lap_s"] * run["speed_m_s"])})
+                     "yaw_per_command": run["steering"]["slope"] * run["scale"],
+                     **profile_stats(mean_profile(run), run["lap_s"] * run["speed_m_s"])})
     for name, trk in (("sim paper track", load_track("paper")),
                       ("reconstructed track", track_from_dict(track_doc, "reconstructed"))):
         rows.append({"source": name, "lap_s": trk.length / config.SPEED_LOW,
@@ -315,9 +319,8 @@ def check_agreement(run: dict, track_doc: dict) -> dict:
     (both start at the track's start)."""
     from lib.sim.track import track_from_dict
     trk = track_from_dict(track_doc, "reconstructed")
-    kappa = np.mean([lap["kappa"] for lap in run["laps"]], axis=0)
     return {"true_lap_s": trk.length / config.SPEED_LOW, "true_length_m": trk.length,
-            "profile_r_vs_truth": float(np.corrcoef(kappa, track_profile(trk))[0, 1])}
+            "profile_r_vs_truth": float(np.corrcoef(mean_profile(run), track_profile(trk))[0, 1])}
 
 
 def export(rows: list[dict], runs: dict, track_doc: dict, probes: list[dict] | None = None,

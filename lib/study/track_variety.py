@@ -40,6 +40,7 @@ NAMED = ("paper", "real_feb")
 def layouts(n_random: int = 4, named: tuple = ()) -> list[Path]:
     """Track files of ``n_random`` random layouts and the ``named`` ones (of :data:`NAMED`), under
     ``<data dir>/tracks`` (written once; :func:`lib.study.real_track.track_file`)."""
+    from lib.sim.track import BUILTIN_TRACKS
     from lib.sim.trackgen import random_tracks
     from lib.study.real_track import track_file
     bad = [n for n in named if n not in NAMED]
@@ -50,7 +51,7 @@ def layouts(n_random: int = 4, named: tuple = ()) -> list[Path]:
     paths = [track_file(d) for d in docs]
     for name in named:
         if name == "paper":
-            paths.append(Path(config.ROOT / "lib" / "sim" / "tracks" / "paper.json"))
+            paths.append(BUILTIN_TRACKS["paper"])
         else:
             paths.append(track_file())
     return paths
@@ -79,21 +80,33 @@ def run_probe(n_random: int = 4, named: tuple = (), profile=None, real_root=None
     on them at training ``seed`` (None: the profile's) and score it: one row in the format of
     :func:`lib.study.stereo_study.run_probe`, with the layouts' names and lengths."""
     from lib.sim.track import load_track
+    tracks = layouts(n_random, tuple(named))
+    tag = f"layouts-{n_random}random" + "".join(f"+{n}" for n in named)
+    row = _scored_row(tag, f"the sets spread over {len(tracks)} layouts",
+                      lambda p: variety_sets(p, tracks, config.data_dir() / p.name / "track_probe" / tag),
+                      profile, real_root, progress, seed)
+    info = [load_track(str(t)) for t in tracks]
+    return {"probe": tag, "layouts": [t.name for t in info], "layout_lengths_m": [round(t.length, 2) for t in info],
+            **row}
+
+
+def _scored_row(tag: str, undone: str, make_sets, profile, real_root, progress: bool, seed) -> dict:
+    """``make_sets``' sets, the calibration ablation's CNN-LSTM trained on them at training
+    ``seed`` (None: the profile's) beside the ablation's checkpoints under ``tag``, scored on
+    the real folders (:func:`lib.study.timing_study.study_row`) and on each lens of the test
+    folder (:func:`lib.study.stereo_study.lens_scores`)."""
     from lib.study import timing_study as ts
     from lib.study.stereo_study import lens_scores, scoring_root
     profile = profile or config.get_profile()
     root = scoring_root(real_root)
-    tracks = layouts(n_random, tuple(named))
-    tag = f"layouts-{n_random}random" + "".join(f"+{n}" for n in named)
     seed = profile.seed if seed is None else int(seed)
+    row = ts.study_row(tag, undone, make_sets, tag, profile, root, progress, seed)
+    return {**row, **lens_scores(ts.row_checkpoint(profile, tag, seed), root, profile)}
 
-    def make_sets(p):
-        return variety_sets(p, tracks, config.data_dir() / p.name / "track_probe" / tag)
-    row = ts.study_row(tag, f"the sets spread over {len(tracks)} layouts", make_sets, tag, profile, root,
-                       progress, seed)
-    info = [load_track(str(t)) for t in tracks]
-    return {"probe": tag, "layouts": [t.name for t in info], "layout_lengths_m": [round(t.length, 2) for t in info],
-            **row, **lens_scores(ts.row_checkpoint(profile, tag, seed), root, profile)}
+
+def _real_track_name(path: Path, offset_rad: float) -> str:
+    """The name of the reconstructed track's sets: the track file's, with the trim."""
+    return path.stem + (f"_trim{offset_rad:+.3f}" if offset_rad else "")
 
 
 def real_track_sets(profile, track_doc: dict | None = None, offset_rad: float = 0.0) -> tuple[str, dict]:
@@ -105,7 +118,7 @@ def real_track_sets(profile, track_doc: dict | None = None, offset_rad: float = 
     from lib.study.recording import ensure_datasets
     from lib.study.tape_ahead import car_changes
     path = track_file(track_doc)
-    name = path.stem + (f"_trim{offset_rad:+.3f}" if offset_rad else "")
+    name = _real_track_name(path, offset_rad)
     with car_changes(offset_rad=offset_rad):
         return name, ensure_datasets(profile, track=str(path), root=config.data_dir() / profile.name / "track_probe" / name)
 
@@ -116,18 +129,12 @@ def real_track_probe(profile=None, real_root=None, progress: bool = True, seed: 
     ``seed`` (None: the profile's) and scored on the real test folder (both lenses, each lens)
     and the October folder, with the recorded sets' label statistics: one row in the format of
     :func:`lib.study.stereo_study.run_probe`."""
-    from lib.study import timing_study as ts
-    from lib.study.stereo_study import lens_scores, scoring_root
-    profile = profile or config.get_profile()
-    root = scoring_root(real_root)
-    name, _ = real_track_sets(profile, track_doc, offset_rad)
-    tag = "track-" + name
-    seed = profile.seed if seed is None else int(seed)
+    from lib.study.real_track import track_file
+    name = _real_track_name(track_file(track_doc), offset_rad)
     trim = f", the steering trimmed {offset_rad:+.3f} rad" if offset_rad else ""
-    row = ts.study_row(tag, f"the sets recorded on the reconstructed track{trim}",
-                       lambda p: real_track_sets(p, track_doc, offset_rad)[1], tag, profile, root, progress, seed)
-    return {"probe": f"track {name}", "offset_rad": offset_rad, **row,
-            **lens_scores(ts.row_checkpoint(profile, tag, seed), root, profile)}
+    row = _scored_row("track-" + name, f"the sets recorded on the reconstructed track{trim}",
+                      lambda p: real_track_sets(p, track_doc, offset_rad)[1], profile, real_root, progress, seed)
+    return {"probe": f"track {name}", "offset_rad": offset_rad, **row}
 
 
 def cross_layout(row: dict, profile=None) -> dict:
