@@ -133,3 +133,40 @@ def test_load_export_names_the_file(tmp_path):
         ts.load_export(bad)
     with pytest.raises(DataError, match="missing.json"):
         ts.load_export(tmp_path / "missing.json")
+
+
+def test_the_second_counter_clockwise_set_is_the_clockwise_spec_turned_and_recorded_once(monkeypatch, tmp_path):
+    from lib import config
+    from lib.study import recording
+    monkeypatch.setenv("RACECAR_WORKDIR", str(tmp_path))
+    calls = []
+
+    def record_set(spec, folder, *a, **k):
+        calls.append(spec)
+        (folder / f"{spec.name}_00").mkdir(parents=True)
+        return [folder / f"{spec.name}_00"]
+
+    monkeypatch.setattr(recording, "record_set", record_set)
+    profile = config.get_profile("smoke")
+    bags = ts.ccw_person_set(profile)
+    cw = next(s for s in recording.record_specs(profile) if s.name == "human_cw")
+    assert len(calls) == 1 and calls[0].direction == "ccw" and calls[0].name == "human_ccw_b"
+    assert (calls[0].start, calls[0].seed, calls[0].frames) == (cw.start, cw.seed, cw.frames)
+    assert bags == [tmp_path / "data" / "smoke" / "salience_probe" / "human_ccw_b" / "human_ccw_b_00"]
+    assert ts.ccw_person_set(profile) == bags and len(calls) == 1         # reused
+    assert not list(bags[0].parent.parent.glob("*.partial"))
+
+
+def test_a_failed_recording_leaves_nothing_under_the_sets_name(monkeypatch, tmp_path):
+    from lib import config
+    from lib.study import recording
+    monkeypatch.setenv("RACECAR_WORKDIR", str(tmp_path))
+
+    def record_set(spec, folder, *a, **k):
+        (folder / f"{spec.name}_00").mkdir(parents=True)
+        raise RuntimeError("the run ended early")
+
+    monkeypatch.setattr(recording, "record_set", record_set)
+    with pytest.raises(RuntimeError):
+        ts.ccw_person_set(config.get_profile("smoke"))
+    assert not (tmp_path / "data" / "smoke" / "salience_probe" / "human_ccw_b").exists()

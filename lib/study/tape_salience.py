@@ -16,9 +16,16 @@ worse than the simulated ones, most of all on the right lens. Two measurements:
   lenses and each), the October folder, and the two real training folders (which no model here
   trains on: the only real frames a choice between recipes may look at).
 
-``python -m lib.study.tape_salience [--factors 0.5 1.5 2 3] [--seeds 0 1] [--export]`` prints one
-JSON object per row (``--export`` writes ``docs/studies/tape_salience.json``). Probes retrain a
-CNN-LSTM (about 6 min each on 2 cores); ``--seeds`` with no value runs the diagnosis only.
+- :func:`direction_row` — where the predictions' lean comes from: the published person run
+  drives counter-clockwise only, as the PD run does, while the simulated enriched sets hold a
+  clockwise person-like set, so their mean label is far below every real folder's. The same
+  recipe trained with that set replaced by a second counter-clockwise one (the clockwise set's
+  start and seeds, the other way round; its frames and everything else as before).
+
+``python -m lib.study.tape_salience [--parts dose probe direction] [--factors 0.5 1.5 2 3]
+[--seeds 0 1] [--export]`` prints one JSON object per row (``--export`` writes
+``docs/studies/tape_salience.json``, keeping the parts not run from the file). Probes retrain a
+CNN-LSTM (about 6 min each on 2 cores).
 """
 from __future__ import annotations
 
@@ -41,6 +48,8 @@ FACTORS = (0.5, 1.5, 2.0, 3.0)
 """Saturation factors of the diagnosis (1 = the frames as they are, always scored)."""
 SAT_RANGE = (0.5, 1.5)
 """Per-frame saturation factors of the probe's training frames, drawn uniformly."""
+PARTS = ("dose", "probe", "direction")
+"""What the command line can run."""
 PROBE = "saturation jitter"
 """The probe's name (its checkpoint: ``cnn_lstm_sim-satjitter[-seedK].pt`` beside the ablation's)."""
 
@@ -134,9 +143,19 @@ def calibrated_row(seed: int, profile=None, root: Path | None = None, progress: 
     from lib.study.stereo_study import lens_scores
     profile = profile or config.get_profile()
     root = Path(root or _root())
+    from lib.study.recording import ensure_datasets
     row = ts.calibrated_row(profile, root, progress, seed)
     ckpt = ts.row_checkpoint(profile, None, seed)
-    return {"probe": "calibrated", **row, **lens_scores(ckpt, root, profile), **train_scores(ckpt, root)}
+    return {"probe": "calibrated", "train_label_mean_rad": train_label_mean(ensure_datasets(profile)),
+            **row, **lens_scores(ckpt, root, profile), **train_scores(ckpt, root)}
+
+
+def train_label_mean(sets: dict) -> float:
+    """Mean label (saturated to the steering limit, rad) of the recipe's training sets in ``sets``."""
+    from lib.data.sources import load_logs
+    from lib.study.calibration_ablation import TRAIN_SETS
+    return float(np.mean(np.concatenate([np.clip(g.steering, -config.STEER_LIMIT, config.STEER_LIMIT)
+                                         for n in TRAIN_SETS for g in load_logs(sets[n], "left")])))
 
 
 def train_scores(ckpt: Path, root: Path) -> dict:
@@ -148,6 +167,50 @@ def train_scores(ckpt: Path, root: Path) -> dict:
             r = evaluate_cached(ckpt, [path], f"train-{lens}", lens)
             out[f"train {Path(path).name} {lens}"] = float(r["mse"])
     return {"real_train_mse_rad2": out, "real_train_mean_mse_rad2": float(np.mean(list(out.values())))}
+
+
+DIRECTION = "person sets one way"
+"""The direction probe's name (its checkpoint: ``cnn_lstm_sim-ccwonly[-seedK].pt``)."""
+
+
+def ccw_person_set(profile=None) -> list[Path]:
+    """The second counter-clockwise person-like set (the ``human_cw`` spec driven the other way
+    round) under ``data/<profile>/salience_probe/``, recorded once (a ``spec.json`` beside the bags
+    says which spec they hold; a half-recorded set is never kept under its name)."""
+    import shutil
+    from dataclasses import asdict
+    from lib.study.recording import record_set, record_specs
+    profile = profile or config.get_profile()
+    cw = next(s for s in record_specs(profile) if s.name == "human_cw")
+    spec = replace(cw, name="human_ccw_b", direction="ccw")
+    folder = config.data_dir() / profile.name / "salience_probe" / spec.name
+    want = json.dumps(asdict(spec), sort_keys=True)
+    stamp = folder / "spec.json"
+    if not (stamp.exists() and stamp.read_text() == want):
+        tmp = folder.with_name(folder.name + ".partial")
+        shutil.rmtree(tmp, ignore_errors=True)
+        shutil.rmtree(folder, ignore_errors=True)
+        record_set(spec, tmp)
+        (tmp / "spec.json").write_text(want)
+        tmp.rename(folder)
+    return sorted(p for p in folder.iterdir() if p.is_dir())
+
+
+def direction_row(seed: int, profile=None, root: Path | None = None, progress: bool = True) -> dict:
+    """The recipe trained (or read back) on ``pd_train``, ``human_ccw`` and :func:`ccw_person_set`
+    in place of ``human_cw`` at training ``seed``, scored as :func:`run_probe` scores, with the
+    pooled training labels' mean (saturated, rad)."""
+    from lib.study import calibration_ablation as ab
+    from lib.study.recording import ensure_datasets
+    from lib.study.stereo_study import lens_scores
+    from lib.study.timing_study import row_checkpoint
+    profile = profile or config.get_profile()
+    root = Path(root or _root())
+    sets = {**ensure_datasets(profile), "human_cw": ccw_person_set(profile)}
+    ckpt = row_checkpoint(profile, "ccwonly", seed)
+    row = ab.train_and_score(sets, ckpt, root, profile, progress, seed)
+    return {"probe": DIRECTION, "seed": seed, "train_label_mean_rad": train_label_mean(sets), **row,
+            **lens_scores(ckpt, root, profile), **train_scores(ckpt, root)}
 
 
 def load_export(path: Path = EXPORT_PATH) -> dict:
@@ -176,8 +239,8 @@ def dose_table(dose: list[dict]) -> list[dict]:
 def probe_table(rows: list[dict]) -> list[dict]:
     """The probe and calibrated rows, the columns notebook 03 shows (MSE rad²)."""
     keys = ("probe", "seed", "test_mse_rad2", "test_left_mse_rad2", "test_right_mse_rad2",
-            "october_mse_rad2", "real_train_mean_mse_rad2", "val_mse_rad2 (sim)")
-    return [{k: r.get(k) for k in keys} for r in rows]
+            "october_mse_rad2", "real_train_mean_mse_rad2", "val_mse_rad2 (sim)", "train_label_mean_rad")
+    return [{k: r.get(k, "") for k in keys} for r in rows]
 
 
 def _short(data: str) -> str:
@@ -229,14 +292,17 @@ def export(doc: dict, path: Path = EXPORT_PATH) -> Path:
 
 
 def main(argv=None) -> int:
-    """``python -m lib.study.tape_salience``: the diagnosis on ``cnn_lstm_sim`` and the probe's
-    rows, one JSON object each."""
+    """``python -m lib.study.tape_salience``: the diagnosis on ``cnn_lstm_sim``, the probes' rows,
+    one JSON object each."""
     ap = argparse.ArgumentParser(prog="python -m lib.study.tape_salience", description=__doc__.split("\n")[0])
+    ap.add_argument("--parts", nargs="+", default=list(PARTS), choices=PARTS,
+                    help="what to run (default all): the diagnosis, the saturation probe, the direction probe")
     ap.add_argument("--factors", type=float, nargs="*", default=list(FACTORS),
                     help="saturation factors of the diagnosis besides 1 (default 0.5 1.5 2 3)")
-    ap.add_argument("--seeds", type=int, nargs="*", default=[0, 1],
-                    help="training seeds of the probe and the calibrated row (default 0 1; none: diagnosis only)")
-    ap.add_argument("--export", action="store_true", help=f"write {EXPORT_PATH.name} under docs/studies")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1],
+                    help="training seeds of the probes and the calibrated rows (default 0 1)")
+    ap.add_argument("--export", action="store_true",
+                    help=f"write {EXPORT_PATH.name} under docs/studies (the parts not run kept from it)")
     args = ap.parse_args(argv)
     for f in args.factors:
         if not (np.isfinite(f) and 0 <= f <= 10):
@@ -244,20 +310,28 @@ def main(argv=None) -> int:
     from lib.study.recording import ensure_datasets
     from lib.study.timing_study import row_checkpoint
     profile, root = config.get_profile(), _root()
-    base = calibrated_row(profile.seed, profile, root)   # trains cnn_lstm_sim when it is missing
-    dose = dose_rows(row_checkpoint(profile, None, profile.seed),
-                     scored_logs(root, ensure_datasets(profile)), args.factors)
-    for r in dose:
-        print(json.dumps(r), flush=True)
-    rows = []
+    old = load_export() if args.export and EXPORT_PATH.exists() else {"dose": [], "rows": []}
+    dose, rows = old["dose"], list(old["rows"])
+    if "dose" in args.parts:
+        calibrated_row(profile.seed, profile, root)   # trains cnn_lstm_sim when it is missing
+        dose = dose_rows(row_checkpoint(profile, None, profile.seed),
+                         scored_logs(root, ensure_datasets(profile)), args.factors)
+        for r in dose:
+            print(json.dumps(r), flush=True)
+    runs = {"probe": run_probe, "direction": direction_row}
     for seed in args.seeds:
-        rows.append(base if seed == profile.seed else calibrated_row(seed, profile, root))
-        rows.append(run_probe(seed, profile, root))
-        for r in rows[-2:]:
+        new = [calibrated_row(seed, profile, root)]   # read back and cached once trained
+        new += [runs[part](seed, profile, root) for part in PARTS[1:] if part in args.parts]
+        for r in new:
+            rows = [x for x in rows if (x["probe"], x["seed"]) != (r["probe"], r["seed"])] + [r]
             print(json.dumps(r), flush=True)
     if args.export:
+        cmds = [c for c in old.get("commands", [old["command"]] if "command" in old else [])]
         cmd = "python -m lib.study.tape_salience " + " ".join(argv if argv is not None else sys.argv[1:])
-        print(export({"command": cmd.strip(), "model": "cnn_lstm_sim", "dose": dose, "rows": rows}))
+        order = {p: k for k, p in enumerate(("calibrated", PROBE, DIRECTION))}
+        rows.sort(key=lambda r: (r["seed"], order.get(r["probe"], 9)))
+        print(export({"command": "; ".join(cmds + [cmd.strip()]), "model": "cnn_lstm_sim",
+                      "dose": dose, "rows": rows}))
     return 0
 
 
