@@ -170,3 +170,23 @@ def test_a_failed_recording_leaves_nothing_under_the_sets_name(monkeypatch, tmp_
     with pytest.raises(RuntimeError):
         ts.ccw_person_set(config.get_profile("smoke"))
     assert not (tmp_path / "data" / "smoke" / "salience_probe" / "human_ccw_b").exists()
+
+
+def test_an_export_keeps_the_parts_not_run(monkeypatch, tmp_path):
+    import json
+    path = tmp_path / "study.json"
+    monkeypatch.setattr(ts, "EXPORT_PATH", path)
+    monkeypatch.setattr(ts, "_root", lambda: tmp_path)
+    row = lambda probe, seed, mse: {"probe": probe, "seed": seed, "test_mse_rad2": mse}
+    monkeypatch.setattr(ts, "calibrated_row", lambda seed, p, r: row("calibrated", seed, 1.0))
+    monkeypatch.setattr(ts, "run_probe", lambda seed, p, r: row(ts.PROBE, seed, 2.0))
+    monkeypatch.setattr(ts, "direction_row", lambda seed, p, r: row(ts.DIRECTION, seed, 3.0))
+    dose = [{"data": "real test", "lens": "left", "factor": 1.0, "mse_rad2": 0.5}]
+    path.write_text(json.dumps({"command": "first", "dose": dose,
+                                "rows": [row("calibrated", 0, 1.0), row(ts.PROBE, 0, 9.0)]}))
+    assert ts.main(["--parts", "probe", "direction", "--seeds", "0", "--export"]) == 0
+    doc = json.loads(path.read_text())
+    assert doc["dose"] == dose                                        # kept from the file
+    assert [(r["probe"], r["seed"], r["test_mse_rad2"]) for r in doc["rows"]] == [
+        ("calibrated", 0, 1.0), (ts.PROBE, 0, 2.0), (ts.DIRECTION, 0, 3.0)]   # replaced, added, ordered
+    assert doc["command"].startswith("first; python -m lib.study.tape_salience --parts probe direction")

@@ -310,7 +310,7 @@ def main(argv=None) -> int:
     from lib.study.recording import ensure_datasets
     from lib.study.timing_study import row_checkpoint
     profile, root = config.get_profile(), _root()
-    old = load_export() if args.export and EXPORT_PATH.exists() else {"dose": [], "rows": []}
+    old = load_export(EXPORT_PATH) if args.export and EXPORT_PATH.exists() else {"dose": [], "rows": []}
     dose, rows = old["dose"], list(old["rows"])
     if "dose" in args.parts:
         calibrated_row(profile.seed, profile, root)   # trains cnn_lstm_sim when it is missing
@@ -331,7 +331,7 @@ def main(argv=None) -> int:
         order = {p: k for k, p in enumerate(("calibrated", PROBE, DIRECTION))}
         rows.sort(key=lambda r: (r["seed"], order.get(r["probe"], 9)))
         print(export({"command": "; ".join(cmds + [cmd.strip()]), "model": "cnn_lstm_sim",
-                      "dose": dose, "rows": rows}))
+                      "dose": dose, "rows": rows}, EXPORT_PATH))
     return 0
 
 
