@@ -3,7 +3,7 @@ issue 12's sim-to-real figure of merit).
 
 The calibration made the simulated tape's colours those of the real tape (median saturation per
 lens within a few levels, :mod:`lib.sim.calib`), yet ``cnn_lstm_sim`` reads the real frames much
-worse than the simulated ones, most of all on the right lens. Two measurements:
+worse than the simulated ones, most of all on the right lens. Three measurements:
 
 - :func:`dose_rows` — a diagnosis, no training: the model's MSE on real and simulated frames
   whose colours were made more or less saturated (:func:`saturate`, the blend with the frame's
@@ -15,12 +15,12 @@ worse than the simulated ones, most of all on the right lens. Two measurements:
   range, chosen before any score was seen, not tuned), scored on the real test folder (both
   lenses and each), the October folder, and the two real training folders (which no model here
   trains on: the only real frames a choice between recipes may look at).
-
 - :func:`direction_row` — where the predictions' lean comes from: the published person run
   drives counter-clockwise only, as the PD run does, while the simulated enriched sets hold a
   clockwise person-like set, so their mean label is far below every real folder's. The same
   recipe trained with that set replaced by a second counter-clockwise one (the clockwise set's
-  start and seeds, the other way round; its frames and everything else as before).
+  start and seeds, the other way round; its frames and everything else as before), scored as
+  :func:`run_probe` scores.
 
 ``python -m lib.study.tape_salience [--parts dose probe direction] [--factors 0.5 1.5 2 3]
 [--seeds 0 1] [--export]`` prints one JSON object per row (``--export`` writes
