@@ -237,7 +237,7 @@ def dose_table(dose: list[dict]) -> list[dict]:
 
 
 def probe_table(rows: list[dict]) -> list[dict]:
-    """The probe and calibrated rows, the columns notebook 03 shows (MSE rad²)."""
+    """The probe and calibrated rows, the columns worth a table (MSE rad², mean label rad)."""
     keys = ("probe", "seed", "test_mse_rad2", "test_left_mse_rad2", "test_right_mse_rad2",
             "october_mse_rad2", "real_train_mean_mse_rad2", "val_mse_rad2 (sim)", "train_label_mean_rad")
     return [{k: r.get(k, "") for k in keys} for r in rows]
