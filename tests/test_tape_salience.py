@@ -155,6 +155,8 @@ def test_the_second_counter_clockwise_set_is_the_clockwise_spec_turned_and_recor
     assert bags == [tmp_path / "data" / "smoke" / "salience_probe" / "human_ccw_b" / "human_ccw_b_00"]
     assert ts.ccw_person_set(profile) == bags and len(calls) == 1         # reused
     assert not list(bags[0].parent.parent.glob("*.partial"))
+    monkeypatch.setattr(recording, "data_version", lambda p=None: "another")
+    assert ts.ccw_person_set(profile) == bags and len(calls) == 2         # recorded again
 
 
 def test_a_failed_recording_leaves_nothing_under_the_sets_name(monkeypatch, tmp_path):

@@ -140,10 +140,10 @@ def run_probe(seed: int, profile=None, root: Path | None = None, progress: bool 
 def calibrated_row(seed: int, profile=None, root: Path | None = None, progress: bool = True) -> dict:
     """The calibrated sets' row at training ``seed`` scored as :func:`run_probe` scores."""
     from lib.study import timing_study as ts
+    from lib.study.recording import ensure_datasets
     from lib.study.stereo_study import lens_scores
     profile = profile or config.get_profile()
     root = Path(root or _root())
-    from lib.study.recording import ensure_datasets
     row = ts.calibrated_row(profile, root, progress, seed)
     ckpt = ts.row_checkpoint(profile, None, seed)
     return {"probe": "calibrated", "train_label_mean_rad": train_label_mean(ensure_datasets(profile)),
@@ -175,16 +175,17 @@ DIRECTION = "person sets one way"
 
 def ccw_person_set(profile=None) -> list[Path]:
     """The second counter-clockwise person-like set (the ``human_cw`` spec driven the other way
-    round) under ``data/<profile>/salience_probe/``, recorded once (a ``spec.json`` beside the bags
-    says which spec they hold; a half-recorded set is never kept under its name)."""
+    round) under ``data/<profile>/salience_probe/``, recorded once per data version (a
+    ``spec.json`` beside the bags names the spec and the data version they were recorded with; a
+    half-recorded set is never kept under its name)."""
     import shutil
     from dataclasses import asdict
-    from lib.study.recording import record_set, record_specs
+    from lib.study.recording import data_version, record_set, record_specs
     profile = profile or config.get_profile()
     cw = next(s for s in record_specs(profile) if s.name == "human_cw")
     spec = replace(cw, name="human_ccw_b", direction="ccw")
     folder = config.data_dir() / profile.name / "salience_probe" / spec.name
-    want = json.dumps(asdict(spec), sort_keys=True)
+    want = json.dumps({"spec": asdict(spec), "data_version": data_version(profile)}, sort_keys=True)
     stamp = folder / "spec.json"
     if not (stamp.exists() and stamp.read_text() == want):
         tmp = folder.with_name(folder.name + ".partial")
