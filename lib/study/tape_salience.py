@@ -39,7 +39,7 @@ import cv2
 import numpy as np
 
 from lib import config
-from lib.errors import ConfigError, one_line
+from lib.errors import ConfigError, DataError, one_line
 from lib.io import atomic_write
 
 EXPORT_PATH = Path(__file__).resolve().parents[2] / "docs" / "studies" / "tape_salience.json"
@@ -219,7 +219,6 @@ def load_export(path: Path = EXPORT_PATH) -> dict:
     from lib.study.calibration_ablation import recorded_rows
     doc = recorded_rows(path, "python -m lib.study.tape_salience --export", keys=("probe", "test_mse_rad2"))
     if not doc.get("dose") or any(k not in r for r in doc["dose"] for k in ("data", "lens", "factor", "mse_rad2")):
-        from lib.errors import DataError
         raise DataError(f"{path}: malformed dose rows")
     return doc
 
@@ -313,21 +312,22 @@ def main(argv=None) -> int:
     profile, root = config.get_profile(), _root()
     old = load_export(EXPORT_PATH) if args.export and EXPORT_PATH.exists() else {"dose": [], "rows": []}
     dose, rows = old["dose"], list(old["rows"])
+    cal = {}   # seed -> the calibrated row (trains cnn_lstm_sim when it is missing)
     if "dose" in args.parts:
-        calibrated_row(profile.seed, profile, root)   # trains cnn_lstm_sim when it is missing
+        cal[profile.seed] = calibrated_row(profile.seed, profile, root)
         dose = dose_rows(row_checkpoint(profile, None, profile.seed),
                          scored_logs(root, ensure_datasets(profile)), args.factors)
         for r in dose:
             print(json.dumps(r), flush=True)
     runs = {"probe": run_probe, "direction": direction_row}
     for seed in args.seeds:
-        new = [calibrated_row(seed, profile, root)]   # read back and cached once trained
+        new = [cal.get(seed) or calibrated_row(seed, profile, root)]
         new += [runs[part](seed, profile, root) for part in PARTS[1:] if part in args.parts]
         for r in new:
             rows = [x for x in rows if (x["probe"], x["seed"]) != (r["probe"], r["seed"])] + [r]
             print(json.dumps(r), flush=True)
     if args.export:
-        cmds = [c for c in old.get("commands", [old["command"]] if "command" in old else [])]
+        cmds = [old["command"]] if "command" in old else []
         cmd = "python -m lib.study.tape_salience " + " ".join(argv if argv is not None else sys.argv[1:])
         order = {p: k for k, p in enumerate(("calibrated", PROBE, DIRECTION))}
         rows.sort(key=lambda r: (r["seed"], order.get(r["probe"], 9)))
