@@ -43,9 +43,11 @@ def test_random_scenes_are_seeded_within_their_mean_and_never_red():
     plain = sr.SceneRanges(mean_v=(100.0, 100.0), std_v=(0.0, 0.0), shapes=0, bands=0, blobs=0)
     flat = sr.random_scene(rng(2), plain)
     assert abs(float(flat.max(axis=2).mean()) - 100) < 1.5            # V = the drawn mean
-    for s in range(40):                                              # no pixel in the tape's window
-        img = sr.random_scene(rng(s))
-        assert loose_red(cv2.cvtColor(img, cv2.COLOR_BGR2HSV), img).sum() == 0
+    vivid = sr.SceneRanges(sat_max=255.0, hue_gap=2)                 # the most saturated tints
+    for s in range(60):                                              # no pixel in the tape's window
+        for ranges in (sr.SceneRanges(), vivid):
+            img = sr.random_scene(rng(s), ranges)
+            assert loose_red(cv2.cvtColor(img, cv2.COLOR_BGR2HSV), img).sum() == 0
 
 
 def test_a_randomised_crop_keeps_the_tape_and_changes_the_rest():
@@ -78,7 +80,11 @@ def test_randomised_logs_crop_full_frames_seed_per_log_and_keep_the_labels():
 @pytest.mark.parametrize("field, value, pattern", [("mean_v", (200.0, 100.0), "mean_v"),
                                                    ("std_v", (float("nan"), 1.0), "std_v"),
                                                    ("sat_max", -1.0, "sat_max"),
-                                                   ("shapes", -1, "shapes")])
+                                                   ("shapes", -1, "shapes"),
+                                                   ("blend", 0.5, "pair"),
+                                                   ("cells", (1, 2, 3), "pair"),
+                                                   ("hue_gap", 70, "hue_gap"),
+                                                   ("hue_gap", 1, "hue_gap")])
 def test_bad_ranges_name_the_field(field, value, pattern):
     with pytest.raises(ConfigError, match=pattern):
         sr.SceneRanges(**{field: value}).check()
@@ -130,6 +136,57 @@ def test_an_export_merges_rows_and_keeps_the_ones_not_run(monkeypatch, tmp_path)
     assert doc["command"] == "first; python -m lib.study.scene_randomisation --layouts 8 --seeds 0 --export"
     assert sr.main(["--layouts", "8", "--seeds", "0", "--export"]) == 0      # the same command again
     assert json.loads(path.read_text())["command"] == doc["command"]
+    from lib.study import tape_salience
+    monkeypatch.setattr(tape_salience, "calibrated_row", lambda seed, p, r: row("calibrated", seed, 4.0))
+    monkeypatch.setattr(sr, "sim_test", lambda c, p: {"sim_pd_test_mse_rad2": 5.0})
+    assert sr.main(["--seeds", "0", "--export"]) == 0                          # the paper track's rows
+    rows = json.loads(path.read_text())["rows"]
+    assert [(r["probe"], r["test_mse_rad2"]) for r in rows] == [
+        ("calibrated", 4.0), (sr.NAME, 2.0), ("8 random layouts", 3.0), (sr.probe_name(8), 2.0)]
+    assert rows[0]["sim_pd_test_mse_rad2"] == 5.0
+    doc = json.loads(path.read_text())
+    doc["data_version"] = "another"
+    path.write_text(json.dumps(doc))
+    assert sr.main(["--seeds", "0", "--export"]) == 0                          # another data version
+    assert [r["probe"] for r in json.loads(path.read_text())["rows"]] == ["calibrated", sr.NAME]
+
+
+def test_the_layouts_row_trains_on_the_track_variety_probes_sets(monkeypatch, tmp_path):
+    from lib.study import calibration_ablation, stereo_study, tape_salience, track_variety
+    monkeypatch.setenv("RACECAR_WORKDIR", str(tmp_path))
+    seen = {}
+    monkeypatch.setattr(track_variety, "layouts", lambda n: [f"track{k}" for k in range(n)])
+    monkeypatch.setattr(track_variety, "variety_sets",
+                        lambda p, tracks, root: seen.update(tracks=tracks, root=root) or {"pd_train": []})
+    monkeypatch.setattr(calibration_ablation, "train_and_score",
+                        lambda sets, ckpt, *a, **k: seen.update(ckpt=ckpt) or {"test_mse_rad2": 1.0})
+    monkeypatch.setattr(stereo_study, "lens_scores", lambda c, r, p: {})
+    monkeypatch.setattr(tape_salience, "train_scores", lambda c, r: {})
+    monkeypatch.setattr(sr, "sim_test", lambda c, p: {})
+    profile = config.get_profile("smoke")
+    row = sr.run_row(0, sr.SceneRanges(), profile, root=tmp_path, progress=False, n_layouts=3)
+    assert row["probe"] == sr.probe_name(3) == "scene randomised, 3 random layouts" and row["n_layouts"] == 3
+    assert seen["tracks"] == ["track0", "track1", "track2"]
+    assert seen["root"] == tmp_path / "data" / "smoke" / "track_probe" / "layouts-3random"
+    assert seen["ckpt"].name == "cnn_lstm_sim-scenerand-layouts-3random.pt"
+
+
+def test_coverage_spans_the_three_kinds_of_frames(monkeypatch):
+    from lib.data import sources
+    from lib.study import recording
+    log = make_log(6, h=360, w=640)
+    log.images[:, 180:, 280:300] = (50, 45, 170)
+    monkeypatch.setattr(recording, "ensure_datasets", lambda p=None: {n: ["x"] for n in ("pd_train", "human_ccw", "human_cw")})
+    monkeypatch.setattr(sources, "load_logs", lambda paths, lens: [log])
+    real = [{"lens": "left", "mean_v": 100.0 + k, "std_v": 20.0, "mean_s": 10.0} for k in range(5)]
+    cov = sr.coverage(real, sr.SceneRanges(), frames=4)
+    assert list(cov) == ["real training folders", "sim as recorded", "sim randomised"]
+    assert cov["real training folders"]["mean_v"]["n"] == 5 and cov["sim as recorded"]["mean_v"]["n"] == 8
+    assert cov["real training folders"]["mean_v"]["p50"] == pytest.approx(102.0)
+    assert sum(cov["sim randomised"]["std_v"]["hist"]) == 8
+    assert cov["sim randomised"]["std_v"]["p50"] != cov["sim as recorded"]["std_v"]["p50"]
+    fig = sr.coverage_figure(cov)
+    assert all(len(ax.patches) == 3 for ax in fig.axes) and fig.axes[0].get_legend() is not None
 
 
 def test_ranges_come_from_the_real_training_folders(real_root):

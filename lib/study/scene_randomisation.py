@@ -50,6 +50,9 @@ NAME = "scene randomised"
 ablation's)."""
 PCT = (1, 99)
 """Percentiles of the real per-frame statistics that bound the random scenes."""
+RED_HUES = (12, 140)
+"""OpenCV hues between the loose red window's (:func:`lib.study.calibration_features.loose_red`:
+hue <= 12 or >= 140): the only hues a random scene's tint may take."""
 STAT_BINS = {"mean_v": np.arange(40, 221, 5.0), "std_v": np.arange(0, 91, 3.0),
              "mean_s": np.arange(0, 61, 2.0)}
 """Histogram bins of the per-frame scene statistics (grey levels)."""
@@ -76,20 +79,24 @@ class SceneRanges:
     """Most dark bands (black tape) per scene."""
     blobs: int = 2
     """Most soft bright blobs (reflections) per scene."""
-    hue_gap: int = 20
-    """The tint's hue keeps this far (OpenCV units) from red (0/180), so that nothing but the
-    tape is red."""
+    hue_gap: int = 8
+    """The tint's hue keeps this far (OpenCV units) from the loose red window of the tape mask
+    (hue <= 12 or >= 140, :data:`RED_HUES`), so that nothing but the tape is red (at least 2:
+    the tint's hue is rounded, and its colour's hue moves by a unit on the way back)."""
 
     def check(self) -> "SceneRanges":
         """Itself, or ConfigError naming the first bad field."""
         for name in ("mean_v", "std_v", "blend", "cells"):
-            lo, hi = getattr(self, name)
+            pair = getattr(self, name)
+            if not (isinstance(pair, (tuple, list)) and len(pair) == 2):
+                raise ConfigError(f"SceneRanges.{name} {pair!r}: needs a (low, high) pair")
+            lo, hi = pair
             if not (np.isfinite(lo) and np.isfinite(hi) and 0 <= lo <= hi):
                 raise ConfigError(f"SceneRanges.{name} {(lo, hi)!r}: needs 0 <= low <= high")
         if self.mean_v[1] > 255 or self.blend[1] > 1 or self.cells[0] < 1:
             raise ConfigError(f"SceneRanges out of bounds: mean_v {self.mean_v}, blend {self.blend}, "
                               f"cells {self.cells}")
-        if not 0 <= self.sat_max <= 255 or not 0 <= self.hue_gap < 90:
+        if not 0 <= self.sat_max <= 255 or not 2 <= self.hue_gap <= (RED_HUES[1] - RED_HUES[0]) // 2:
             raise ConfigError(f"SceneRanges: sat_max {self.sat_max} or hue_gap {self.hue_gap} out of range")
         if min(self.shapes, self.bands, self.blobs) < 0:
             raise ConfigError("SceneRanges: shapes, bands and blobs must be >= 0")
@@ -148,6 +155,7 @@ def random_scene(rng: np.random.Generator, ranges: SceneRanges = SceneRanges()) 
     """One random scene, (224, 224, 3) uint8 BGR, drawn from ``rng`` within ``ranges``: noise of
     two octaves at a random scale with a random mean and contrast, a non-red tint, grey polygons,
     dark bands and soft bright blobs."""
+    ranges.check()
     u = rng.uniform
     cells = int(rng.integers(ranges.cells[0], ranges.cells[1] + 1))
     field = _noise(rng, cells) + 0.5 * _noise(rng, 4 * cells)
@@ -163,7 +171,7 @@ def random_scene(rng: np.random.Generator, ranges: SceneRanges = SceneRanges()) 
     for _ in range(int(rng.integers(0, ranges.blobs + 1))):    # reflections: soft bright blobs
         cx, cy, sx, sy = u(0, S), u(0, S), u(5, 40), u(5, 60)
         grey += u(40, 160) * np.exp(-0.5 * (((xx - cx) / sx) ** 2 + ((yy - cy) / sy) ** 2))
-    hue = float(u(ranges.hue_gap, 180 - ranges.hue_gap))
+    hue = float(u(RED_HUES[0] + ranges.hue_gap, RED_HUES[1] - ranges.hue_gap))
     tint = np.uint8([[[hue, u(0, ranges.sat_max), 255]]])
     gains = cv2.cvtColor(tint, cv2.COLOR_HSV2BGR)[0, 0].astype(np.float32) / 255.0
     img = grey[..., None] * (gains / max(float(gains.max()), 1e-6))
@@ -372,6 +380,9 @@ def main(argv=None) -> int:
     print(json.dumps({k: {s: {p: v[p] for p in ("p1", "p50", "p99")} for s, v in d.items()}
                       for k, d in cov.items()}), flush=True)
     old = load_export(EXPORT_PATH) if args.export and EXPORT_PATH.exists() else {"rows": []}
+    if old.get("data_version", data_version(profile)) != data_version(profile):
+        print(f"{EXPORT_PATH.name}: its rows belong to data version {old['data_version']}; starting afresh")
+        old = {"rows": []}
     rows = list(old["rows"])
     for seed in args.seeds:
         new = [layouts_row(seed, args.layouts, profile, root) if args.layouts
