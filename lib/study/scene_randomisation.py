@@ -276,9 +276,11 @@ def coverage(real_rows: list[dict], ranges: SceneRanges, profile=None, frames: i
     sets = ensure_datasets(profile)
     rng, sim, rand = config.make_rng(seed, "scene-coverage"), [], []
     for lens in ("left", "right"):
-        imgs = np.concatenate([g.images for n in TRAIN_SETS for g in load_logs(sets[n], lens)])
-        for k in rng.choice(len(imgs), min(frames, len(imgs)), replace=False):
-            crop = to_real_format(imgs[k])
+        logs = [g for n in TRAIN_SETS for g in load_logs(sets[n], lens)]
+        starts = np.cumsum([0] + [len(g) for g in logs])     # frame k of the pooled logs, not copied
+        for k in rng.choice(starts[-1], min(frames, starts[-1]), replace=False):
+            j = int(np.searchsorted(starts, k, side="right")) - 1
+            crop = to_real_format(logs[j].images[k - starts[j]])
             sim.append({"lens": lens, **scene_stats(crop)})
             rand.append({"lens": lens, **scene_stats(randomise_crop(crop, rng, ranges))})
     out = {}
