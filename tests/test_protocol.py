@@ -198,3 +198,12 @@ def test_paper_value_only_beside_the_papers_configuration():
     assert protocol.paper_mse("CNN-NODE (RK4, (b) ODE-RNN)") is None
     assert protocol.paper_mse("CNN") == config.TABLE_I["CNN"]
     assert protocol.paper_mse("CNN-LSTM") == config.TABLE_I["CNN-LSTM"]
+
+
+def test_a_study_without_the_real_data_names_itself_and_the_variable(monkeypatch, tmp_path):
+    from lib.errors import ConfigError
+    monkeypatch.setattr(config, "real_data_root", lambda: None)
+    with pytest.raises(ConfigError, match="the tape input study scores on the real data: set RACECAR_REAL_DATA"):
+        protocol.require_real_root("the tape input study")
+    monkeypatch.setattr(config, "real_data_root", lambda: tmp_path)
+    assert protocol.require_real_root("any study") == tmp_path

@@ -140,6 +140,20 @@ def run_step(name: str, profile: Profile | None = None, real_root: Path | None =
             "cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0}
 
 
+def train_recipe(sets: dict[str, list[Path]], ckpt: Path, profile: Profile, progress: bool = True,
+                 seed: int | None = None, transform=None):
+    """Train (or read back) the CNN-LSTM of :data:`BASE_RECIPE` on ``sets``' :data:`TRAIN_SETS`
+    at ``ckpt`` -> the fit's result. ``seed``: the training's seed (None: the profile's).
+    ``transform``: a function of the loaded training logs (list of DriveLog) returning the logs
+    to train on (None: as loaded)."""
+    r = zoo.recipe(BASE_RECIPE)
+    data = load_logs([p for n in TRAIN_SETS for p in sets[n]], r.camera)
+    if transform is not None:
+        data = transform(data)
+    return fit(r.model, dict(r.cfg), data, profile, ckpt, camera=r.camera, progress=progress,
+               seed=seed)
+
+
 def train_and_score(sets: dict[str, list[Path]], ckpt: Path, real_root: Path,
                     profile: Profile, progress: bool = True, seed: int | None = None,
                     transform=None) -> dict:
@@ -148,12 +162,7 @@ def train_and_score(sets: dict[str, list[Path]], ckpt: Path, real_root: Path,
     lens); with the label statistics of the PD and person-like sets (the ablation's columns).
     ``seed``: the training's seed (None: the profile's). ``transform``: a function of the loaded
     training logs (list of DriveLog) returning the logs to train on (None: as loaded)."""
-    r = zoo.recipe(BASE_RECIPE)
-    data = load_logs([p for n in TRAIN_SETS for p in sets[n]], r.camera)
-    if transform is not None:
-        data = transform(data)
-    res = fit(r.model, dict(r.cfg), data, profile, ckpt, camera=r.camera, progress=progress,
-              seed=seed)
+    res = train_recipe(sets, ckpt, profile, progress, seed, transform)
     real = real_results(ckpt, Path(real_root), profile)
     test, oct_ = real["test, both lenses"], real["cross-day (left)"]
     return {"test_mse_rad2": test["mse"], "test_within_5deg_%": test["within_5deg"],

@@ -135,10 +135,8 @@ def checkpoints(profile) -> dict:
 
 
 def _root() -> Path:
-    root = config.real_data_root()
-    if root is None:
-        raise ConfigError("the lens reading study scores on the real data: set RACECAR_REAL_DATA")
-    return Path(root)
+    from lib.study.protocol import require_real_root
+    return require_real_root("the lens reading study")
 
 
 def main(argv=None) -> int:

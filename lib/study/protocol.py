@@ -15,7 +15,7 @@ import numpy as np
 from lib import cache, config
 from lib.data.dataset import build_frameset, check_separate
 from lib.data.sources import load_logs
-from lib.errors import CheckpointError, DataError
+from lib.errors import CheckpointError, ConfigError, DataError
 from lib.io import file_digest
 from lib.learning.evaluate import (checkpoint_frameset, constant_baseline, metrics, predict,
                                    previous_label_baseline, sample_labels)
@@ -31,6 +31,14 @@ def real_paths(root: Path) -> dict:
     root = Path(root)
     return {"train": [root / d for d in config.REAL_TRAIN_DIRS],
             "test": root / config.REAL_TEST_DIR, "crossday": root / config.REAL_CROSSDAY_DIR}
+
+
+def require_real_root(study: str) -> Path:
+    """The real-data root (``RACECAR_REAL_DATA``), or a ConfigError naming ``study`` that needs it."""
+    root = config.real_data_root()
+    if root is None:
+        raise ConfigError(f"{study} scores on the real data: set RACECAR_REAL_DATA")
+    return Path(root)
 
 
 def predict_checkpoint(path, data, camera: str = "both", max_frames: int = 0,

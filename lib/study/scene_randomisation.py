@@ -347,10 +347,8 @@ def load_export(path: Path = EXPORT_PATH) -> dict:
 
 
 def _root() -> Path:
-    root = config.real_data_root()
-    if root is None:
-        raise ConfigError("the scene randomisation study scores on the real data: set RACECAR_REAL_DATA")
-    return Path(root)
+    from lib.study.protocol import require_real_root
+    return require_real_root("the scene randomisation study")
 
 
 def main(argv=None) -> int:

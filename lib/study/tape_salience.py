@@ -276,10 +276,8 @@ def dose_figure(dose: list[dict]):
 
 
 def _root() -> Path:
-    root = config.real_data_root()
-    if root is None:
-        raise ConfigError("the tape salience study scores on the real data: set RACECAR_REAL_DATA")
-    return Path(root)
+    from lib.study.protocol import require_real_root
+    return require_real_root("the tape salience study")
 
 
 def export(doc: dict, path: Path = EXPORT_PATH) -> Path:
