@@ -189,15 +189,15 @@ def transformed(logs: list, name: str, row: int | None = None) -> list:
     out = []
     for log in logs:
         crops = [to_real_format(im) for im in log.images]
-        if crops and crops[0].shape != (S, S, 3):
-            raise DataError(f"{log.source}: frames of {crops[0].shape}, not ({S}, {S}, 3) crops")
         out.append(replace(log, images=np.stack([c if fn is None else fn(c) for c in crops])))
     return out
 
 
 def checkpoint(profile, name: str, seed: int, sets_tag: str | None = None) -> Path:
     """Where input ``name``'s CNN-LSTM at training ``seed`` is kept (``sets_tag``: of sets other
-    than the calibrated ones, :func:`training_sets`)."""
+    than the calibrated ones, :func:`training_sets`). The training's fingerprint holds no digest
+    of the transformed frames: a checkpoint is read back whatever transform (or cut row) made
+    it, so delete it when an input's transform changes."""
     from lib.study.timing_study import row_checkpoint
     tag = "-".join(x for x in (CHECKPOINT_TAGS[check_inputs([name])[0]], sets_tag) if x) or None
     return row_checkpoint(profile, tag, seed)
