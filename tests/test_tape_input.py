@@ -134,6 +134,11 @@ def test_an_export_merges_rows_and_drops_another_data_versions(monkeypatch, tmp_
     assert doc["command"] == "python -m lib.study.tape_input --inputs 'tape mask only' frames --seeds 0 --export"
     assert [(r["input"], r["seed"], r["test_mse_rad2"]) for r in doc["rows"]] == [
         ("frames", 0, 2.0), ("frames", 1, 7.0), ("tape mask only", 0, 2.0)]
+    monkeypatch.setattr(ti, "closed_loop", lambda p, r: {"rows": [], "summary": [{"controller": "frames"}]})
+    assert ti.main(["--inputs", "--closed-loop", "--export"]) == 0            # the closed loop alone
+    assert ti.main(["--inputs", "frames", "--seeds", "1", "--export"]) == 0   # kept by a later export
+    doc = json.loads(path.read_text())
+    assert doc["closed_loop"]["summary"] == [{"controller": "frames"}] and len(doc["rows"]) == 3
     monkeypatch.setattr(recording, "data_version", lambda p: "v2")
     assert ti.main(["--inputs", "frames", "--seeds", "3", "--export"]) == 0
     assert [(r["input"], r["seed"]) for r in json.loads(path.read_text())["rows"]] == [("frames", 3)]
@@ -154,6 +159,40 @@ def test_the_training_sets_are_named_and_their_checkpoints_apart(monkeypatch, tm
     assert -0.1 < ti.measured_trim() < 0                       # the real car drives straight a little left of zero
     with pytest.raises(ConfigError, match="'oval'"):
         ti.training_sets("oval", profile)
+
+
+def test_the_closed_loop_policy_sees_the_frames_through_its_input(tmp_path):
+    from lib.control.policy import ModelPolicy
+    from lib.data.dataset import to_real_format
+    from lib.study import grids
+    from tests.test_protocol import save_model
+    ckpt = save_model(tmp_path / "m.pt")
+    frame = np.full((360, 640, 3), 120, np.uint8)
+    frame[180:, 300:330] = (90, 85, 170)
+    masked, plain = ti.input_policy(ckpt, "tape mask only"), ModelPolicy.from_checkpoint(ckpt)
+    want = plain.preprocess(ti.mask_only(to_real_format(frame)))
+    assert np.array_equal(masked.preprocess(frame).numpy(), want.numpy())
+    assert not np.array_equal(want.numpy(), plain.preprocess(frame).numpy())
+    assert np.isfinite(masked(frame)) and "tape mask only" in masked.name
+    assert np.array_equal(ti.input_policy(ckpt, "frames").preprocess(frame).numpy(), plain.preprocess(frame).numpy())
+    assert grids.build_controller(masked, None, 0, 0.6) is masked            # a built controller as it is
+    assert ti.input_cost_ms("frames") == 0.0 and ti.input_cost_ms("tape mask only", n=4) > 0
+
+
+def test_closed_loop_rows_drive_each_condition_with_the_inputs_latency(monkeypatch, tmp_path):
+    from lib.study import executor, grids, timing
+    seen = []
+    monkeypatch.setattr(timing, "drive_latency_ms", lambda ckpt: 1.5)
+    monkeypatch.setattr(ti, "input_cost_ms", lambda name, row: 0.42)
+    monkeypatch.setattr(ti, "input_policy", lambda ckpt, name, row: ("policy", name, row))
+    monkeypatch.setattr(grids, "run_condition", lambda spec, cond, laps, latency_ms, seed:
+                        seen.append((spec, cond, laps, latency_ms)) or {"speed": cond.speed, "laps_completed": 1})
+    monkeypatch.setattr(executor, "map_jobs", lambda fn, jobs, workers, desc="": [fn(j) for j in jobs])
+    profile = config.get_profile("smoke")
+    conds = grids.conditions(profile, starts=(0.0,), lightings=("constant",))
+    rows = ti.closed_loop_rows(tmp_path / "m.pt", "tape mask, near rows", 121, conds, "near", profile)
+    assert len(rows) == len(conds) and all(r["controller"] == "near" and r["latency_ms"] == 1.9 for r in rows)
+    assert all(s[0] == ("policy", "tape mask, near rows", 121) and s[2] == profile.laps and s[3] == 1.9 for s in seen)
 
 
 def test_load_export_names_the_file(tmp_path):

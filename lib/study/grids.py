@@ -84,10 +84,13 @@ def _model_policy(spec: str) -> ModelPolicy:
 
 
 def build_controller(spec, track, seed: int, speed: float, keep: bool = True):
-    """A controller from ``spec``: a string for :func:`lib.control.make_controller` (a model
+    """A controller from ``spec``: a controller itself (any callable but a string: returned as
+    it is), a string for :func:`lib.control.make_controller` (a model
     checkpoint's policy is kept for this process's next run, :func:`_model_policy`, unless
     ``keep=False``: a second, separate object for the same checkpoint), or
     ``("pd", {"kp": ..., "kd": ...})`` for a PD with other gains."""
+    if callable(spec) and not isinstance(spec, str):      # a controller already built
+        return spec
     if isinstance(spec, (tuple, list)):
         kind, kwargs = spec
         if kind != "pd":

@@ -257,6 +257,89 @@ def run_row(name: str, seed: int, profile=None, root: Path | None = None, progre
             "val_mse_rad2 (sim)": float(res.best_val_loss), "scores": s}
 
 
+def input_policy(ckpt: Path, name: str, row: int | None = None):
+    """The closed-loop policy of ``ckpt`` (:class:`lib.control.policy.ModelPolicy`, left lens)
+    seeing every live frame through input ``name`` (``row``: see :func:`input_fn`), as in
+    training: the real crop, the input's transform, then the checkpoint's preprocessing."""
+    from lib.control.policy import ModelPolicy
+    from lib.data.dataset import to_real_format
+    from lib.models.checkpoint import load_checkpoint
+    fn = input_fn(name, row)
+
+    class InputPolicy(ModelPolicy):
+        def preprocess(self, frame):
+            return super().preprocess(to_real_format(frame) if fn is None else fn(to_real_format(frame)))
+
+    model, c = load_checkpoint(ckpt)
+    return InputPolicy(model, c["preprocess"], saturation=c.get("label_saturation"),
+                       name=f"{c['model_name']}:{Path(ckpt).name} [{name}]")
+
+
+def input_cost_ms(name: str, row: int | None = None, n: int = 40) -> float:
+    """Median wall time of input ``name``'s transform of one crop, ms (rendered paper-track views),
+    added to the network's drive latency in the closed loop."""
+    import time
+    from lib.data.dataset import to_real_format
+    from lib.sim.camera import camera_views
+    fn = input_fn(name, row)
+    if fn is None:
+        return 0.0
+    crops = [to_real_format(camera_views("paper", s_frac=f)["left"]) for f in np.linspace(0, 1, 8, endpoint=False)]
+    times = []
+    for i in range(n):
+        t0 = time.perf_counter()
+        fn(crops[i % len(crops)])
+        times.append((time.perf_counter() - t0) * 1e3)
+    return float(np.median(times))
+
+
+def _closed_loop_job(job) -> dict:
+    """One closed-loop run of a job of :func:`closed_loop_rows` (in a worker process)."""
+    from lib.study import grids
+    ckpt, name, row, cond, laps, latency_ms, seed = job
+    return grids.run_condition(input_policy(Path(ckpt), name, row), cond, laps=laps,
+                               latency_ms=latency_ms, seed=seed)
+
+
+def closed_loop_rows(ckpt: Path, name: str, row: int | None, conds: list, label: str,
+                     profile=None, workers: int = 2) -> list[dict]:
+    """Input ``name``'s policy of ``ckpt`` driven in every condition of ``conds``
+    (:func:`lib.study.grids.conditions`) for the profile's laps, with the network's drive latency
+    (:func:`lib.study.timing.drive_latency_ms`) plus :func:`input_cost_ms` -> the grid's rows
+    (``controller = label``), not cached."""
+    from lib.study.executor import map_jobs
+    from lib.study.timing import drive_latency_ms
+    profile = profile or config.get_profile()
+    latency = round(drive_latency_ms(ckpt) + input_cost_ms(name, row), 1)
+    jobs = [(str(ckpt), name, row, c, profile.laps, latency, profile.seed) for c in conds]
+    rows = map_jobs(_closed_loop_job, jobs, workers, desc=f"closed loop: {label}")
+    return [dict(r, controller=label, latency_ms=latency) for r in rows]
+
+
+CLOSED_LOOP_INPUTS = ("frames", "tape mask, near rows")
+"""The inputs driven in the closed loop (the calibrated sets' models at the profile's seed)."""
+CLOSED_LOOP_STARTS = (0.0, 0.5)
+"""Start points of the closed-loop grid (fractions of the lap): with both speeds, directions and
+the models' lightings, 16 runs per input in the default profile."""
+
+
+def closed_loop(profile=None, root: Path | None = None, workers: int = 2) -> dict:
+    """Each of :data:`CLOSED_LOOP_INPUTS` driven on the paper track: {"rows": the runs,
+    "summary": :func:`lib.study.grids.aggregate` by input and speed}."""
+    from lib.study import grids
+    profile = profile or config.get_profile()
+    root = Path(root or _root())
+    conds = grids.conditions(profile, starts=CLOSED_LOOP_STARTS, lightings=profile.model_lightings)
+    rows = []
+    for name in CLOSED_LOOP_INPUTS:
+        ckpt = checkpoint(profile, name, profile.seed)
+        if not ckpt.is_file():
+            raise DataError(f"{ckpt}: no checkpoint; run {COMMAND} --inputs {shlex.quote(name)} --seeds {profile.seed}")
+        row = reach_row(root) if INPUTS[name] is near_mask else None
+        rows += closed_loop_rows(ckpt, name, row, conds, name, profile, workers)
+    return {"rows": rows, "summary": grids.aggregate(rows, by=("controller", "speed", "lighting"))}
+
+
 def rows_table(rows: list[dict]) -> list[dict]:
     """The study's rows, the columns worth a table (MSE rad²; bias and correlation on the test
     folder's lenses)."""
@@ -286,11 +369,15 @@ def _root() -> Path:
 def main(argv=None) -> int:
     """``python -m lib.study.tape_input``: per input and seed one row, one JSON object each."""
     ap = argparse.ArgumentParser(prog=COMMAND, description=__doc__.split("\n")[0])
-    ap.add_argument("--inputs", nargs="+", default=list(INPUTS),
-                    help=f"the model inputs to run (default all: {', '.join(repr(k) for k in INPUTS)})")
+    ap.add_argument("--inputs", nargs="*", default=list(INPUTS),
+                    help=f"the model inputs to run (default all: {', '.join(repr(k) for k in INPUTS)}; "
+                         "none: only --closed-loop)")
     ap.add_argument("--sets", nargs="+", default=["calibrated"],
                     help=f"the training sets (default calibrated; of {', '.join(repr(k) for k in SETS)})")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="training seeds (default 0 1)")
+    ap.add_argument("--closed-loop", action="store_true",
+                    help=f"also drive {' and '.join(CLOSED_LOOP_INPUTS)} (the calibrated sets' models at the "
+                         "profile's seed) on the paper track")
     ap.add_argument("--export", action="store_true",
                     help=f"write {EXPORT_PATH.name} under docs/studies (rows not run kept from it)")
     args = ap.parse_args(argv)
@@ -311,12 +398,18 @@ def main(argv=None) -> int:
                 r = run_row(name, seed, profile, root, sets=sets)
                 rows = [x for x in rows if key(x) != key(r)] + [r]
                 print(json.dumps({k: v for k, v in r.items() if k != "scores"}), flush=True)
+    loop = old.get("closed_loop")
+    if args.closed_loop:
+        loop = closed_loop(profile, root)
+        for r in loop["summary"]:
+            print(json.dumps(r), flush=True)
     if args.export:
         rows.sort(key=lambda r: (SETS.index(r.get("sets", "calibrated")), list(INPUTS).index(r["input"]), r["seed"]))
         cmd = (f"{COMMAND} " + shlex.join(argv if argv is not None else sys.argv[1:])).strip()
         cmds = [c for c in old.get("command", "").split("; ") if c and c != cmd]   # a re-run replaces its own
         doc = {"profile": profile.name, "data_version": data_version(profile),
-               "command": "; ".join(cmds + [cmd]), "model": "cnn_lstm_sim", "rows": rows}
+               "command": "; ".join(cmds + [cmd]), "model": "cnn_lstm_sim", "rows": rows,
+               **({"closed_loop": loop} if loop else {})}
         atomic_write(EXPORT_PATH, (json.dumps(doc, indent=1) + "\n").encode())
         print(EXPORT_PATH)
     return 0
