@@ -319,8 +319,8 @@ def closed_loop_rows(ckpt: Path, name: str, row: int | None, conds: list, label:
 CLOSED_LOOP_INPUTS = ("frames", "tape mask, near rows")
 """The inputs driven in the closed loop (the calibrated sets' models at the profile's seed)."""
 CLOSED_LOOP_STARTS = (0.0, 0.5)
-"""Start points of the closed-loop grid (fractions of the lap): with both speeds, directions and
-the models' lightings, 16 runs per input in the default profile."""
+"""Start points of the closed-loop grid (fractions of the lap), driven at both speeds, in both
+directions and in both lightings (constant, varied)."""
 
 
 def closed_loop(profile=None, root: Path | None = None, workers: int = 2) -> dict:
@@ -329,7 +329,7 @@ def closed_loop(profile=None, root: Path | None = None, workers: int = 2) -> dic
     from lib.study import grids
     profile = profile or config.get_profile()
     root = Path(root or _root())
-    conds = grids.conditions(profile, starts=CLOSED_LOOP_STARTS, lightings=profile.model_lightings)
+    conds = grids.conditions(profile, starts=CLOSED_LOOP_STARTS, lightings=("constant", "varied"))
     rows = []
     for name in CLOSED_LOOP_INPUTS:
         ckpt = checkpoint(profile, name, profile.seed)
