@@ -29,9 +29,11 @@ thresholds of their own: the tape's pixels are the calibration's loose red windo
 The two real training folders are the column a choice may use; the test and October folders
 only score. Nothing in the simulator or the recorded sets changes.
 
-``python -m lib.study.tape_input [--inputs ...] [--seeds 0 1] [--export]`` prints one JSON
-object per row (``--export`` merges them into ``docs/studies/tape_input.json``); each new row
-trains a CNN-LSTM (about 5 min on 2 cores).
+``python -m lib.study.tape_input [--inputs ...] [--sets ...] [--seeds 0 1] [--closed-loop]
+[--export]`` prints one JSON object per row (``--export`` merges them into
+``docs/studies/tape_input.json``); each new row trains a CNN-LSTM (about 5 min on 2 cores).
+``--sets`` trains on other sets (:data:`SETS`); ``--closed-loop`` drives the calibrated sets'
+frame and near-mask models on the paper track (:func:`closed_loop`, about 10 min).
 """
 from __future__ import annotations
 
