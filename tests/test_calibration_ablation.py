@@ -230,3 +230,16 @@ def test_cli_defaults_match_the_study():
     parser = __import__("lib.cli", fromlist=["build_parser"]).build_parser()
     args = parser.parse_args(["calibration-ablation"])
     assert args.steps.split(",") == list(abl.STEPS)
+
+
+def test_a_study_file_names_every_command_and_a_rerun_replaces_its_own(tmp_path):
+    import json as _json
+    from lib.study.calibration_ablation import study_command, write_study
+    first = study_command("python -m lib.study.x", ["--seeds", "0", "--export"])
+    assert first == "python -m lib.study.x --seeds 0 --export"
+    both = study_command("python -m lib.study.x", ["--inputs", "tape mask only", "--export"], first)
+    assert both == first + "; python -m lib.study.x --inputs 'tape mask only' --export"
+    assert study_command("python -m lib.study.x", ["--seeds", "0", "--export"], both) == \
+        "python -m lib.study.x --inputs 'tape mask only' --export; " + first
+    path = write_study({"rows": [1]}, tmp_path / "s.json")
+    assert _json.loads(path.read_text()) == {"rows": [1]} and path.read_text().endswith("\n")

@@ -203,6 +203,22 @@ def export(rows: list[dict], profile: Profile, path: Path = EXPORT_PATH) -> Path
     return Path(path)
 
 
+def study_command(prog: str, argv=None, previous: str = "") -> str:
+    """The command line of this run (``prog`` and ``argv``, default ``sys.argv[1:]``, quoted as a
+    shell would need), after the ``"; "``-joined commands of ``previous`` that differ from it: a
+    study file names every command its rows came from, and a re-run replaces its own."""
+    import shlex
+    import sys
+    cmd = f"{prog} {shlex.join(sys.argv[1:] if argv is None else list(argv))}".strip()
+    return "; ".join([c for c in previous.split("; ") if c and c != cmd] + [cmd])
+
+
+def write_study(doc: dict, path: Path) -> Path:
+    """Write a study document as indented JSON to ``path`` atomically -> ``path``."""
+    atomic_write(path, (json.dumps(doc, indent=1) + "\n").encode())
+    return Path(path)
+
+
 def recorded_rows(path: Path = EXPORT_PATH,
                   command: str = "python -m lib calibration-ablation --export",
                   keys: tuple[str, ...] = ("step", "test_mse_rad2")) -> dict:

@@ -33,7 +33,6 @@ import numpy as np
 
 from lib import config
 from lib.errors import ConfigError, DataError, one_line
-from lib.io import atomic_write
 
 EXPORT_PATH = Path(__file__).resolve().parents[2] / "docs" / "studies" / "lens_reading.json"
 """Where ``--export`` writes the study."""
@@ -165,11 +164,11 @@ def main(argv=None) -> int:
     for r in det:
         print(json.dumps(r), flush=True)
     if args.export:
-        cmd = ("python -m lib.study.lens_reading " + " ".join(argv if argv is not None else sys.argv[1:])).strip()
-        doc = {"profile": profile.name, "data_version": data_version(profile), "command": cmd,
+        from lib.study.calibration_ablation import study_command, write_study
+        doc = {"profile": profile.name, "data_version": data_version(profile),
+               "command": study_command("python -m lib.study.lens_reading", argv),
                "shift_px": args.shift_px, "right_lens_probe": probe, "rows": rows, "detector": det}
-        atomic_write(EXPORT_PATH, (json.dumps(doc, indent=1) + "\n").encode())
-        print(EXPORT_PATH)
+        print(write_study(doc, EXPORT_PATH))
     return 0
 
 

@@ -40,7 +40,6 @@ import numpy as np
 
 from lib import config
 from lib.errors import ConfigError, DataError, one_line
-from lib.io import atomic_write
 from lib.study.calibration_features import S, loose_red
 
 EXPORT_PATH = Path(__file__).resolve().parents[2] / "docs" / "studies" / "scene_randomisation.json"
@@ -392,15 +391,12 @@ def main(argv=None) -> int:
             rows = [x for x in rows if (x["probe"], x["seed"]) != (r["probe"], r["seed"])] + [r]
             print(json.dumps(r), flush=True)
     if args.export:
-        cmd = ("python -m lib.study.scene_randomisation "
-               + " ".join(argv if argv is not None else sys.argv[1:])).strip()
-        cmds = [c for c in old.get("command", "").split("; ") if c and c != cmd]   # a re-run replaces its own
+        from lib.study.calibration_ablation import study_command, write_study
         rows.sort(key=lambda r: (r.get("n_layouts", 0), r["probe"].startswith(NAME), r["seed"]))
         doc = {"profile": profile.name, "data_version": data_version(profile),
-               "command": "; ".join(cmds + [cmd]), "model": "cnn_lstm_sim",
-               "ranges": asdict(ranges), "coverage": cov, "rows": rows}
-        atomic_write(EXPORT_PATH, (json.dumps(doc, indent=1) + "\n").encode())
-        print(EXPORT_PATH)
+               "command": study_command("python -m lib.study.scene_randomisation", argv, old.get("command", "")),
+               "model": "cnn_lstm_sim", "ranges": asdict(ranges), "coverage": cov, "rows": rows}
+        print(write_study(doc, EXPORT_PATH))
     return 0
 
 

@@ -50,7 +50,6 @@ import numpy as np
 
 from lib import config
 from lib.errors import ConfigError, DataError, one_line
-from lib.io import atomic_write
 from lib.study.calibration_features import S
 
 EXPORT_PATH = Path(__file__).resolve().parents[2] / "docs" / "studies" / "tape_input.json"
@@ -407,13 +406,11 @@ def main(argv=None) -> int:
             print(json.dumps(r), flush=True)
     if args.export:
         rows.sort(key=lambda r: (SETS.index(r.get("sets", "calibrated")), list(INPUTS).index(r["input"]), r["seed"]))
-        cmd = (f"{COMMAND} " + shlex.join(argv if argv is not None else sys.argv[1:])).strip()
-        cmds = [c for c in old.get("command", "").split("; ") if c and c != cmd]   # a re-run replaces its own
+        from lib.study.calibration_ablation import study_command, write_study
         doc = {"profile": profile.name, "data_version": data_version(profile),
-               "command": "; ".join(cmds + [cmd]), "model": "cnn_lstm_sim", "rows": rows,
-               **({"closed_loop": loop} if loop else {})}
-        atomic_write(EXPORT_PATH, (json.dumps(doc, indent=1) + "\n").encode())
-        print(EXPORT_PATH)
+               "command": study_command(COMMAND, argv, old.get("command", "")), "model": "cnn_lstm_sim",
+               "rows": rows, **({"closed_loop": loop} if loop else {})}
+        print(write_study(doc, EXPORT_PATH))
     return 0
 
 
