@@ -33,7 +33,7 @@ only score. Nothing in the simulator or the recorded sets changes.
 [--export]`` prints one JSON object per row (``--export`` merges them into
 ``docs/studies/tape_input.json``); each new row trains a CNN-LSTM (about 5 min on 2 cores).
 ``--sets`` trains on other sets (:data:`SETS`); ``--closed-loop`` drives the calibrated sets'
-frame and near-mask models on the paper track (:func:`closed_loop`, about 10 min).
+frame and near-mask models on the paper track (:func:`closed_loop`, about 5 min on 2 cores).
 """
 from __future__ import annotations
 
