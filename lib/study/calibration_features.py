@@ -265,11 +265,42 @@ def check_fit_folder(folder: Path) -> None:
                               f"({', '.join(config.REAL_TRAIN_DIRS)})")
 
 
-def band_pixels(crops, bands):
+WEAK_RED = {"min_s": 12, "min_red": 6}
+"""The faint red window of :func:`connected_tape`: hue as the loose window's, S >= 12 and
+R - max(G, B) >= 6 (the grey floor of the real frames shows S 5-10 and R - max(G, B) <= 2)."""
+
+
+def connected_tape(img: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
+    """The red tape of a 224x224 BGR crop without the loose window's censoring -> (mask uint8
+    0/1 or None, HSV image): the :func:`tape_component` grown through every faintly red pixel
+    (:data:`WEAK_RED`) 8-connected to it (a hysteresis threshold, as Canny's). The loose window
+    keeps only the tape's redder pixels, which far away are a small part of it; a median of its
+    pixels' colour is then biased towards red, more so the wider their spread."""
+    comp, hsv = tape_component(img)
+    if comp is None:
+        return None, hsv
+    b, g, r = (img[..., k].astype(np.int16) for k in range(3))
+    h, s = hsv[..., 0], hsv[..., 1]
+    weak = (((h >= 140) | (h <= 12)) & (s >= WEAK_RED["min_s"])
+            & ((r - np.maximum(g, b)) >= WEAK_RED["min_red"])).astype(np.uint8) | comp
+    _, lab = cv2.connectedComponents(weak, connectivity=8)
+    keep = np.unique(lab[comp > 0])
+    return np.isin(lab, keep[keep > 0]).astype(np.uint8), hsv
+
+
+EXTENTS = {"loose": tape_component, "connected": connected_tape}
+"""How a crop's tape pixels are found: the loose window's component, or that component grown
+through the faintly red pixels connected to it."""
+
+
+def band_pixels(crops, bands, extent: str = "loose"):
     """The red tape of each 224x224 crop band by band: for every crop with a tape component
-    (:func:`tape_component`), a list of (band, mask (rows, 224) bool, HSV rows) per band of
-    ``bands`` ((first, stop) crop rows)."""
+    (:func:`tape_component`; ``extent`` "connected": :func:`connected_tape`), a list of (band,
+    mask (rows, 224) bool, HSV rows) per band of ``bands`` ((first, stop) crop rows)."""
+    if extent not in EXTENTS:
+        raise ConfigError(f"band_pixels: extent must be one of {sorted(EXTENTS)}, not {extent!r}")
+    find = EXTENTS[extent]
     for img in crops:
-        comp, hsv = tape_component(img)
+        comp, hsv = find(img)
         if comp is not None:
             yield [(b, comp[b[0]:b[1]] > 0, hsv[b[0]:b[1]]) for b in bands]

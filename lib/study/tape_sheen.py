@@ -54,12 +54,14 @@ def mix(val, sat, r, g):
     return v2, (1 - r) * val * sat / np.maximum(v2, 1e-6)
 
 
-def band_profile(crops) -> list[dict]:
+def band_profile(crops, extent: str = "loose") -> list[dict]:
     """The tape's median S and V per band of :data:`BANDS` over 224x224 BGR ``crops``: per band
     the 640x360 row of its centre, the tape component's pixels
-    (:func:`lib.study.calibration_features.tape_component`) and the medians of their S and V."""
+    (:func:`lib.study.calibration_features.tape_component`; ``extent`` "connected": grown
+    through the faintly red pixels connected to it, ``connected_tape``) and the medians of their
+    S and V."""
     acc = {b: [] for b in BANDS}
-    for bands in band_pixels(crops, BANDS):
+    for bands in band_pixels(crops, BANDS, extent):
         for b, m, hsv in bands:
             if m.any():
                 acc[b].append(hsv[m][:, 1:].astype(np.float32))
@@ -109,14 +111,14 @@ def fit_profile(profile: list[dict], cy: float, fy: float, k: float | None = K_S
             "bands": len(use)}
 
 
-def real_profile(folders, lens: str, stride: int = 1) -> list[dict]:
+def real_profile(folders, lens: str, stride: int = 1, extent: str = "loose") -> list[dict]:
     """:func:`band_profile` of every ``stride``-th ``lens`` frame of the real ``folders`` pooled."""
     crops = []
     for f in folders:
         check_fit_folder(f)            # the test and October folders are for scoring only
         log = read_real_folder(Path(f), lens)
         crops.extend(log.images[::max(1, int(stride))])
-    return band_profile(crops)
+    return band_profile(crops, extent)
 
 
 def lens_geometry(lens: str, geometry=None) -> tuple[float, float]:
@@ -125,25 +127,30 @@ def lens_geometry(lens: str, geometry=None) -> tuple[float, float]:
     return float(g.horizon_row(lens)), float(g.fy)
 
 
-def fit_lens(folders, lens: str, stride: int = 1, geometry=None) -> dict:
+def fit_lens(folders, lens: str, stride: int = 1, geometry=None, extent: str = "loose") -> dict:
     """The sheen of ``lens`` fitted on the real ``folders`` (:func:`fit_profile` of
     :func:`real_profile`, in the renderer's geometry) with the profile it was fitted to."""
-    prof = real_profile(folders, lens, stride)
+    prof = real_profile(folders, lens, stride, extent)
     cy, fy = lens_geometry(lens, geometry)
     free = fit_profile(prof, cy, fy, k=None)
-    return {**fit_profile(prof, cy, fy), "horizon_row": cy, "fy": fy, "profile": prof,
+    return {**fit_profile(prof, cy, fy), "horizon_row": cy, "fy": fy, "profile": prof, "extent": extent,
             "free_k": {key: free[key] for key in ("k", "g", "val", "sat", "rms_S", "rms_V")}}
 
 
-def calibration_section(folders, stride: int = 1, calibration=None, iterations: int = 4) -> dict:
+def calibration_section(folders, stride: int = 1, calibration=None, iterations: int = 4,
+                        extent: str = "loose", free_k: bool = False) -> dict:
     """The calibration file's ``tape_sheen`` section: per lens :func:`fit_lens` on ``folders``
     (the two training folders) in the geometry of ``calibration`` (a lib.sim.calib.Calibration,
     default the file's) as the start, then fitted through the renderer (:func:`refine`), with the
-    evidence: the real profile, the rendered one and the analytic start."""
+    evidence: the real profile, the rendered one and the analytic start. ``extent``: how the
+    tape's pixels are found (:func:`band_profile`); ``free_k``: Schlick's scale k taken from the
+    analytic fit with k free (held there through the renderer) instead of :data:`K_SCHLICK`."""
     cal = calibration or load_calibration()
     out = {}
     for lens in ("left", "right"):
-        start = fit_lens(folders, lens, stride, cal.geometry)
+        start = fit_lens(folders, lens, stride, cal.geometry, extent)
+        if free_k:
+            start = {**start, **{k: start["free_k"][k] for k in ("k", "g", "val", "sat")}}
         fit = refine(start, lens, iterations, calibration=cal)
         out[lens] = {"k": fit["k"], "g": fit["g"], "base_val": fit["val"], "base_sat": 255.0 * fit["sat"],
                      "analytic": {k: start[k] for k in ("k", "g", "val", "sat", "rms_S", "rms_V")},
@@ -151,6 +158,7 @@ def calibration_section(folders, stride: int = 1, calibration=None, iterations: 
                      "rms_rendered": fit["rms_rendered"], "horizon_row": fit["horizon_row"],
                      "fy": fit["fy"], "profile": fit["profile"], "rendered_profile": fit["check"],
                      "evidence": {"folders": [Path(f).name for f in folders], "stride": int(stride),
+                                  "extent": extent, "free_k": bool(free_k),
                                   "method": "lib.study.tape_sheen.fit_lens (Schlick mix with a grey), "
                                             f"then fitted through the renderer ({iterations} Gauss-Newton rounds, lib.study.tape_sheen.refine)"}}
     return out
@@ -217,7 +225,8 @@ def refine(fit: dict, lens: str, iterations: int = 4, n: int = 120, seed: int = 
         cal = with_sheen(base, lens, q[0], q[1], k, q[2])
         key = tuple(np.round(q, 6))
         if key not in cam:
-            cam[key] = render_check(lens, n, seed, camera=StereoCamera("paper", seed=seed, calibration=cal))
+            cam[key] = render_check(lens, n, seed, camera=StereoCamera("paper", seed=seed, calibration=cal),
+                                    extent=fit.get("extent", "loose"))
         return cam[key]
 
     def res(q):
@@ -241,9 +250,9 @@ def refine(fit: dict, lens: str, iterations: int = 4, n: int = 120, seed: int = 
             "rms_rendered": float(np.sqrt(np.mean(r ** 2)))}
 
 
-def render_check(lens: str = "left", n: int = 120, seed: int = 0, camera=None) -> list[dict]:
+def render_check(lens: str = "left", n: int = 120, seed: int = 0, camera=None, extent: str = "loose") -> list[dict]:
     """:func:`band_profile` of :func:`sim_crops`: the simulator's tape measured as the real one."""
-    return band_profile(sim_crops(n, seed, lens, camera=camera))
+    return band_profile(sim_crops(n, seed, lens, camera=camera), extent)
 
 
 def profile_rows(real: list[dict], sim: list[dict]) -> list[dict]:

@@ -1,0 +1,243 @@
+"""The tape's far fade measured without the loose window's censoring (a side study of issue 12).
+
+The sheen calibration (:mod:`lib.study.tape_sheen`) fits the tape's colour by distance to the
+median S and V of the real tape's pixels that pass the loose red window. Far away most of the
+real tape's pixels fail that window, so the median describes only its redder part: both
+profiles then matched within 1-2 grey levels, while the simulated tape kept three times the real
+tape's pixels inside the window at crop rows 80-96 and its reach stayed 30 rows too long (the
+tape-input study's top rows, 56 / 88 against 89 / 124).
+
+Here the tape is found without that censoring: the loose window's component grown through every
+faintly red pixel 8-connected to it (:func:`lib.study.calibration_features.connected_tape`, a
+hysteresis threshold), on both sides alike. Measured so, the real tape is paler than the
+rendered one at every distance. The study fits the sheen both ways (:data:`METHODS`,
+:func:`fit_candidate`): as the first calibration did (the loose window's pixels, Schlick's
+scale k held at 1), and on the connected tape with k fitted free (then S, V and the grey g
+through the renderer, :func:`lib.study.tape_sheen.refine`), and asks what each fitted tape does:
+
+- to the statistic neither was fitted to: the loose window's pixels per band and the reach
+  (:func:`reach_rows`, :func:`lib.study.detector_view.band_stats` and ``view_stats`` of each
+  method's recorded ``pd_train`` against the real training folders);
+- to the PD's labels and to sim-to-real: the profile's four sets recorded with a method's sheen
+  (:func:`candidate_sets`, under ``data/<profile>/fade_probe/<tag>``), the calibration
+  ablation's CNN-LSTM trained on them and scored on the real folders (:func:`probe_row`), beside
+  the committed rows of the sets recorded the first way (:func:`reference_rows`).
+
+``python -m lib.study.tape_fade [--seeds 0 1] [--methods ...] [--export]`` runs it (two minutes,
+then 5-9 minutes per probe row) and writes ``docs/studies/tape_fade.json``.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import platform
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from lib import cache, config
+from lib.errors import ConfigError, DataError, one_line
+from lib.io import atomic_write
+
+EXPORT_PATH = Path(__file__).resolve().parents[2] / "docs" / "studies" / "tape_fade.json"
+"""Where ``--export`` writes the study."""
+LENSES = ("left", "right")
+FAR_BANDS = ("40-80", "80-120", "120-160")
+"""Crop-row bands of :func:`lib.study.detector_view.band_stats` shown in :func:`reach_rows`
+(the far tape, where the two worlds differ)."""
+
+
+METHODS = {"loose window, k 1": {"extent": "loose", "free_k": False},
+           "connected tape, k free": {"extent": "connected", "free_k": True}}
+"""How the sheen is fitted (:func:`lib.study.tape_sheen.calibration_section`'s ``extent`` and
+``free_k``): the first calibration's way, and the uncensored one."""
+
+
+def check_method(name: str) -> dict:
+    """The options of method ``name`` (:data:`METHODS`), or ConfigError naming the choices."""
+    if name not in METHODS:
+        raise ConfigError(f"method {name!r}: needs one of {', '.join(repr(m) for m in METHODS)}")
+    return METHODS[name]
+
+
+def fit_candidate(real_root: Path, method: str = "connected tape, k free", iterations: int = 4,
+                  calibration=None) -> tuple:
+    """The sheen fitted by ``method`` (:data:`METHODS`) on the two real training folders, per lens
+    (:func:`lib.study.tape_sheen.calibration_section`: the analytic fit, then S, V and g through
+    the renderer) -> (candidate Calibration, the section: {lens: fit with its analytic start,
+    rendered residual and the real and rendered profiles})."""
+    from lib.sim.calib import load_calibration
+    from lib.study import tape_sheen as ts
+    from lib.study.protocol import real_paths
+    opts = check_method(method)
+    cal = calibration or load_calibration()
+    folders = real_paths(Path(real_root))["train"]
+    fits = ts.calibration_section(folders, calibration=cal, iterations=iterations, **opts)
+    for lens, f in fits.items():
+        cal = ts.with_sheen(cal, lens, f["base_sat"], f["base_val"], f["k"], f["g"])
+    return cal, fits
+
+
+def candidate_tag(fits: dict) -> str:
+    """A short name of a candidate's values (its sets' folder and its checkpoints' tag)."""
+    values = {lens: [round(float(f[k]), 3) for k in ("k", "g", "base_val", "base_sat")] for lens, f in fits.items()}
+    return "fade-" + cache.content_key(values, length=8)
+
+
+@contextlib.contextmanager
+def rendered_with(calibration):
+    """Inside the block every World of this process that builds its own camera renders with
+    ``calibration`` (a lib.sim.calib.Calibration); restored on exit, also after an error. A probe
+    for this process only: worker processes do not see it."""
+    from lib.sim import world
+    from lib.sim.camera import StereoCamera
+    from lib.sim.track import load_track
+    saved, built = world.camera_for, {}
+
+    def camera_for(track, texture_seed: int = 0):
+        trk = load_track(track)
+        key = (trk.key, texture_seed)
+        if key not in built:
+            built[key] = StereoCamera(trk, seed=texture_seed, calibration=calibration)
+        return built[key]
+    world.camera_for = camera_for
+    try:
+        yield
+    finally:
+        world.camera_for = saved
+
+
+def candidate_sets(profile, calibration, tag: str) -> dict:
+    """The profile's four sets recorded with ``calibration`` under ``data/<profile>/fade_probe/<tag>``
+    (reused while current) -> {set: bags}."""
+    from lib.study.recording import ensure_datasets
+    with rendered_with(calibration):
+        return ensure_datasets(profile, root=config.data_dir() / profile.name / "fade_probe" / tag)
+
+
+def _view_row(source: str, lens: str, view: dict) -> dict:
+    bands = {b["band"]: b for b in view["bands"]}
+    return {"source": source, "lens": lens, "frames": view["frames"], "found_%": view["found_%"],
+            "top_row": view["top_row"], "top_row_jitter": view["top_row_jitter"],
+            "e_px": view["e_px"], "e_px_jitter": view["e_px_jitter"],
+            **{f"loose px {b}": bands[b]["tape_px_per_frame"] for b in FAR_BANDS if b in bands}}
+
+
+def reach_rows(real_root: Path, sets: dict, lenses=LENSES) -> list[dict]:
+    """The detector's contour and the loose window's far tape (:mod:`lib.study.detector_view`)
+    on the real training folders and on the ``pd_train`` bags of each of ``sets`` ({name: {set:
+    bags}}), per lens: frames with the line found, its top row (640x360) with its jitter, the
+    detector's e (px) with its jitter and the loose window's tape pixels per frame in
+    :data:`FAR_BANDS`."""
+    from lib.study.detector_view import pooled, real_view, sim_view
+    rows = []
+    for lens in lenses:
+        real = [{k: v for k, v in r.items() if k not in ("frames_of", "kind", "lens", "tape_width_m")}
+                for r in real_view(Path(real_root), lens)]
+        rows.append(_view_row("real training folders", lens, pooled(real)))
+        for name, s in sets.items():
+            rows.append(_view_row(f"sim pd_train, {name}", lens, sim_view(s["pd_train"], lens)))
+    return rows
+
+
+def probe_row(profile, calibration, fits: dict, real_root: Path, seed: int | None = None,
+              progress: bool = True, method: str = "connected tape, k free") -> dict:
+    """The calibration ablation's CNN-LSTM trained at ``seed`` on :func:`candidate_sets` and scored
+    on the real folders, with the recorded sets' label statistics: a row in the format of the
+    track probes (:func:`lib.study.track_variety._scored_row`)."""
+    from lib.study.track_variety import _scored_row
+    tag = candidate_tag(fits)
+    row = _scored_row(tag, f"none; the tape's sheen fitted by {method}",
+                      lambda p: candidate_sets(p, calibration, tag), profile, real_root, progress, seed)
+    return {"probe": tag, "method": method, **row}
+
+
+def fit_rows(fits: dict) -> list[dict]:
+    """The fitted values per method and lens ({method: section})."""
+    return [{"method": m, "lens": lens, "k": f["k"], "g": f["g"], "tape S": f["base_sat"], "tape V": f["base_val"],
+             "rms rendered": f["rms_rendered"], "analytic k (free)": f["analytic_free_k"]["k"],
+             "analytic g (free)": f["analytic_free_k"]["g"]}
+            for m, sec in fits.items() for lens, f in sec.items()]
+
+
+def reference_rows(seeds) -> list[dict]:
+    """The real-track study's committed ``as calibrated`` probe rows at ``seeds``
+    (docs/studies/real_track.json: the CNN-LSTM trained on the profile's sets, recorded with the
+    first method's sheen, scored as :func:`probe_row` scores), with that file's data version;
+    [] without them."""
+    from lib.study import real_track as rt
+    try:
+        doc = rt.load_export()
+    except DataError:
+        return []
+    return [{**r, "method": "loose window, k 1 (docs/studies/real_track.json, as calibrated)",
+             "data_version": doc.get("data_version")}
+            for r in doc.get("probes", []) if r.get("probe") == "as calibrated" and r.get("seed") in tuple(seeds)]
+
+
+def run(profile=None, real_root: Path | None = None, seeds=(0,), methods=("connected tape, k free",),
+        progress: bool = True) -> dict:
+    """The whole study: both methods' fits, their profiles measured both ways, the reach of each
+    method's recorded ``pd_train``, and one probe row per training seed for each of ``methods``."""
+    from lib.study.protocol import real_paths, require_real_root
+    from lib.study.recording import data_version
+    from lib.study import tape_sheen as ts
+    from lib.sim.camera import StereoCamera
+    profile = profile or config.get_profile()
+    methods = [m for m in methods if check_method(m)]
+    root = Path(real_root) if real_root is not None else require_real_root("tape_fade")
+    folders = real_paths(root)["train"]
+    cands = {m: fit_candidate(root, m) for m in METHODS}
+    profiles = {}
+    for lens in LENSES:
+        profiles[lens] = {}
+        for extent in ("connected", "loose"):
+            profiles[lens][extent] = {"real": ts.real_profile(folders, lens, 1, extent), **{
+                m: ts.render_check(lens, camera=StereoCamera("paper", seed=0, calibration=cal), extent=extent)
+                for m, (cal, _) in cands.items()}}
+    sets = {m: candidate_sets(profile, cal, candidate_tag(fits)) for m, (cal, fits) in cands.items()}
+    rows = [probe_row(profile, *cands[m], root, seed, progress, m) for m in methods for seed in seeds]
+    return {"profile": profile.name, "data_version": data_version(profile),
+            "tags": {m: candidate_tag(f) for m, (_, f) in cands.items()},
+            "fit": fit_rows({m: f for m, (_, f) in cands.items()}), "profiles": profiles,
+            "reach": reach_rows(root, sets), "rows": rows, "reference_rows": reference_rows(seeds)}
+
+
+def export(study: dict, path: Path = EXPORT_PATH, command: str = "") -> Path:
+    """Write ``study`` as JSON (atomically) with the commands its rows came from and the machine."""
+    from lib.study.calibration_ablation import study_command, write_study
+    previous = ""
+    if Path(path).exists():
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            previous = json.loads(Path(path).read_text()).get("command", "")
+    doc = {"command": study_command("python -m lib.study.tape_fade", command, previous),
+           "machine": platform.platform(), **study}
+    return write_study(json.loads(json.dumps(doc, default=float)), path)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m lib.study.tape_fade", description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0], help="training seeds of the probe rows")
+    ap.add_argument("--methods", nargs="+", default=["connected tape, k free"],
+                    help=f"the methods whose sets train probe rows (of {', '.join(repr(m) for m in METHODS)})")
+    ap.add_argument("--export", action="store_true", help=f"write {EXPORT_PATH.relative_to(EXPORT_PATH.parents[2])}")
+    args = ap.parse_args(argv)
+    study = run(seeds=tuple(args.seeds), methods=tuple(args.methods))
+    print(json.dumps({"tags": study["tags"], "fit": study["fit"], "rows": study["rows"]}, default=float, indent=1))
+    if args.export:
+        print(export(study, command=sys.argv[1:] if argv is None else argv))
+    return 0
+
+
+def _cli(argv=None) -> int:
+    try:
+        return main(argv)
+    except (ConfigError, OSError) as exc:
+        print(one_line(exc), file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(_cli())
