@@ -119,3 +119,12 @@ def test_fit_rows_one_per_method_and_lens():
     rows = tf.fit_rows({m: {lens: f for lens in tf.LENSES} for m in tf.METHODS})
     assert [(r["method"], r["lens"]) for r in rows] == [(m, lens) for m in tf.METHODS for lens in tf.LENSES]
     assert rows[0]["analytic k (free)"] == 1.4 and rows[0]["tape S"] == 95.0
+
+
+def test_tracks_and_their_tags():
+    fits = {lens: {"k": 1.5, "g": 150.0, "base_val": 100.0, "base_sat": 95.0} for lens in tf.LENSES}
+    assert tf.sets_tag(fits, "paper track") == tf.candidate_tag(fits)
+    with pytest.raises(ConfigError, match="track 'oval': needs one of 'paper track'"):
+        tf.sets_tag(fits, "oval")
+    with pytest.raises(ConfigError, match="track 'oval'"):
+        tf.run(tracks=("oval",), real_root="/nonexistent")

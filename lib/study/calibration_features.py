@@ -16,6 +16,8 @@ Per frame (:func:`frame_features`):
 - the red tape: a loose red window (hue 140-180 or 0-12, S >= 30, V >= 40, R - max(G, B) >= 18;
   looser than the authors' HSV window, which cuts the real tape in half), a 3x3 close and the
   largest 8-connected component reaching the lower 40 % of the crop (:func:`tape_component`);
+  for the tape's colour by distance also that component grown through the faintly red pixels
+  connected to it, which the loose window censors far away (:func:`connected_tape`);
 - per crop row, the tape's FWHM centre and width from the Lab a* profile, with sub-pixel
   half-maximum crossings (:func:`row_features`);
 - a robust straight-line fit of centre(v) and a quadratic term, which select straight frames

@@ -109,12 +109,41 @@ def rendered_with(calibration):
         world.camera_for = saved
 
 
-def candidate_sets(profile, calibration, tag: str) -> dict:
-    """The profile's four sets recorded with ``calibration`` under ``data/<profile>/fade_probe/<tag>``
-    (reused while current) -> {set: bags}."""
+TRACKS = ("paper track", "reconstructed track, trimmed")
+"""Where a candidate's sets are recorded: the paper track (the calibrated sets' layout), or the
+reconstructed real track with the real PD run's measured steering trim (docs/DECISIONS.md,
+"Where the real car drove"; :func:`lib.study.tape_input.training_sets`' third sets)."""
+
+
+def check_track(name: str) -> str:
+    """``name`` if it is one of :data:`TRACKS`, else ConfigError naming the choices."""
+    if name not in TRACKS:
+        raise ConfigError(f"track {name!r}: needs one of {', '.join(repr(t) for t in TRACKS)}")
+    return name
+
+
+def sets_tag(fits: dict, track: str = TRACKS[0]) -> str:
+    """The folder and checkpoint tag of a candidate's sets on ``track``."""
+    if check_track(track) == TRACKS[0]:
+        return candidate_tag(fits)
+    from lib.study.real_track import track_file
+    from lib.study.tape_input import measured_trim
+    return f"{candidate_tag(fits)}-track-{track_file().stem}_trim{measured_trim():+.3f}"
+
+
+def candidate_sets(profile, calibration, tag: str, track: str = TRACKS[0]) -> dict:
+    """The profile's four sets recorded with ``calibration`` on ``track`` (:data:`TRACKS`) under
+    ``data/<profile>/fade_probe/<tag>`` (reused while current) -> {set: bags}."""
     from lib.study.recording import ensure_datasets
-    with rendered_with(calibration):
-        return ensure_datasets(profile, root=config.data_dir() / profile.name / "fade_probe" / tag)
+    root = config.data_dir() / profile.name / "fade_probe" / tag
+    if check_track(track) == TRACKS[0]:
+        with rendered_with(calibration):
+            return ensure_datasets(profile, root=root)
+    from lib.study.real_track import track_file
+    from lib.study.tape_ahead import car_changes
+    from lib.study.tape_input import measured_trim
+    with rendered_with(calibration), car_changes(offset_rad=measured_trim()):
+        return ensure_datasets(profile, track=str(track_file()), root=root)
 
 
 def _view_row(source: str, lens: str, view: dict) -> dict:
@@ -143,15 +172,15 @@ def reach_rows(real_root: Path, sets: dict, lenses=LENSES) -> list[dict]:
 
 
 def probe_row(profile, calibration, fits: dict, real_root: Path, seed: int | None = None,
-              progress: bool = True, method: str = "connected tape, k free") -> dict:
-    """The calibration ablation's CNN-LSTM trained at ``seed`` on :func:`candidate_sets` and scored
-    on the real folders, with the recorded sets' label statistics: a row in the format of the
-    track probes (:func:`lib.study.track_variety._scored_row`)."""
+              progress: bool = True, method: str = "connected tape, k free", track: str = TRACKS[0]) -> dict:
+    """The calibration ablation's CNN-LSTM trained at ``seed`` on :func:`candidate_sets` (on
+    ``track``) and scored on the real folders, with the recorded sets' label statistics: a row
+    in the format of the track probes (:func:`lib.study.track_variety._scored_row`)."""
     from lib.study.track_variety import _scored_row
-    tag = candidate_tag(fits)
-    row = _scored_row(tag, f"none; the tape's sheen fitted by {method}",
-                      lambda p: candidate_sets(p, calibration, tag), profile, real_root, progress, seed)
-    return {"probe": tag, "method": method, **row}
+    tag = sets_tag(fits, track)
+    row = _scored_row(tag, f"none; the tape's sheen fitted by {method}, the sets on the {track}",
+                      lambda p: candidate_sets(p, calibration, tag, track), profile, real_root, progress, seed)
+    return {"probe": tag, "method": method, "track": track, **row}
 
 
 def fit_rows(fits: dict) -> list[dict]:
@@ -163,30 +192,41 @@ def fit_rows(fits: dict) -> list[dict]:
 
 
 def reference_rows(seeds) -> list[dict]:
-    """The real-track study's committed ``as calibrated`` probe rows at ``seeds``
-    (docs/studies/real_track.json: the CNN-LSTM trained on the profile's sets, recorded with the
-    first method's sheen, scored as :func:`probe_row` scores), with that file's data version;
-    [] without them."""
+    """The real-track study's committed probe rows at ``seeds`` of the sets on :data:`TRACKS`
+    recorded with the first method's sheen (docs/studies/real_track.json: ``as calibrated`` and
+    the reconstructed track with the trim; the same CNN-LSTM, scored as :func:`probe_row`
+    scores), with that file's data version; [] without them."""
     from lib.study import real_track as rt
     try:
         doc = rt.load_export()
     except DataError:
         return []
-    return [{**r, "method": "loose window, k 1 (docs/studies/real_track.json, as calibrated)",
+    from lib.study.tape_input import measured_trim
+    names = {"as calibrated": TRACKS[0], f"track real_feb_trim{measured_trim():+.3f}": TRACKS[1]}
+    return [{**r, "method": "loose window, k 1 (docs/studies/real_track.json)", "track": names[r["probe"]],
              "data_version": doc.get("data_version")}
-            for r in doc.get("probes", []) if r.get("probe") == "as calibrated" and r.get("seed") in tuple(seeds)]
+            for r in doc.get("probes", []) if r.get("probe") in names and r.get("seed") in tuple(seeds)]
+
+
+def label_rows(sets: dict) -> list[dict]:
+    """The recorded labels' mean abs rate and autocorrelation at 0.2 s per expert (left lens,
+    :func:`lib.study.calibration_ablation._label_row`) for each of ``sets`` ({name: {set: bags}})."""
+    from lib.study.calibration_ablation import _label_row
+    return [{"sets": name, **_label_row(s)} for name, s in sets.items()]
 
 
 def run(profile=None, real_root: Path | None = None, seeds=(0,), methods=("connected tape, k free",),
-        progress: bool = True) -> dict:
-    """The whole study: both methods' fits, their profiles measured both ways, the reach of each
-    method's recorded ``pd_train``, and one probe row per training seed for each of ``methods``."""
+        tracks=TRACKS, progress: bool = True) -> dict:
+    """The whole study: both methods' fits, their profiles measured both ways, the reach and the
+    labels of each method's sets on each track, and one probe row per training seed for each of
+    ``methods`` on each of ``tracks``."""
     from lib.study.protocol import real_paths, require_real_root
     from lib.study.recording import data_version
     from lib.study import tape_sheen as ts
     from lib.sim.camera import StereoCamera
     profile = profile or config.get_profile()
     methods = [m for m in methods if check_method(m)]
+    tracks = [t for t in tracks if check_track(t)]
     root = Path(real_root) if real_root is not None else require_real_root("tape_fade")
     folders = real_paths(root)["train"]
     cands = {m: fit_candidate(root, m) for m in METHODS}
@@ -197,12 +237,14 @@ def run(profile=None, real_root: Path | None = None, seeds=(0,), methods=("conne
             profiles[lens][extent] = {"real": ts.real_profile(folders, lens, 1, extent), **{
                 m: ts.render_check(lens, camera=StereoCamera("paper", seed=0, calibration=cal), extent=extent)
                 for m, (cal, _) in cands.items()}}
-    sets = {m: candidate_sets(profile, cal, candidate_tag(fits)) for m, (cal, fits) in cands.items()}
-    rows = [probe_row(profile, *cands[m], root, seed, progress, m) for m in methods for seed in seeds]
+    sets = {f"{m}, {t}": candidate_sets(profile, cal, sets_tag(fits, t), t)
+            for m, (cal, fits) in cands.items() for t in TRACKS}
+    rows = [probe_row(profile, *cands[m], root, seed, progress, m, t) for m in methods for t in tracks for seed in seeds]
     return {"profile": profile.name, "data_version": data_version(profile),
-            "tags": {m: candidate_tag(f) for m, (_, f) in cands.items()},
+            "tags": {f"{m}, {t}": sets_tag(f, t) for m, (_, f) in cands.items() for t in TRACKS},
             "fit": fit_rows({m: f for m, (_, f) in cands.items()}), "profiles": profiles,
-            "reach": reach_rows(root, sets), "rows": rows, "reference_rows": reference_rows(seeds)}
+            "reach": reach_rows(root, sets), "labels": label_rows(sets), "rows": rows,
+            "reference_rows": reference_rows(seeds)}
 
 
 def export(study: dict, path: Path = EXPORT_PATH, command: str = "") -> Path:
@@ -222,9 +264,11 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0], help="training seeds of the probe rows")
     ap.add_argument("--methods", nargs="+", default=["connected tape, k free"],
                     help=f"the methods whose sets train probe rows (of {', '.join(repr(m) for m in METHODS)})")
+    ap.add_argument("--tracks", nargs="+", default=list(TRACKS),
+                    help=f"the tracks whose sets train probe rows (of {', '.join(repr(t) for t in TRACKS)})")
     ap.add_argument("--export", action="store_true", help=f"write {EXPORT_PATH.relative_to(EXPORT_PATH.parents[2])}")
     args = ap.parse_args(argv)
-    study = run(seeds=tuple(args.seeds), methods=tuple(args.methods))
+    study = run(seeds=tuple(args.seeds), methods=tuple(args.methods), tracks=tuple(args.tracks))
     print(json.dumps({"tags": study["tags"], "fit": study["fit"], "rows": study["rows"]}, default=float, indent=1))
     if args.export:
         print(export(study, command=sys.argv[1:] if argv is None else argv))
