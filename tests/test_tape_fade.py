@@ -128,3 +128,23 @@ def test_tracks_and_their_tags():
         tf.sets_tag(fits, "oval")
     with pytest.raises(ConfigError, match="track 'oval'"):
         tf.run(tracks=("oval",), real_root="/nonexistent")
+
+
+def test_the_committed_study_and_its_figure_and_tables(tmp_path):
+    import matplotlib
+    matplotlib.use("Agg")
+    from lib.errors import DataError
+    study = tf.load_export()
+    fig = tf.profile_figure(study, "left")
+    axes = fig.axes
+    assert len(axes) == 4 and all(ax.get_xlabel() or ax.get_ylabel() for ax in axes)
+    assert len(axes[0].get_lines()) == 1 + len(tf.METHODS)      # the real folders and each method
+    with pytest.raises(ConfigError, match="lens must be one of"):
+        tf.profile_figure(study, "middle")
+    assert len(tf.reach_table(study)) == len(study["reach"]) == len(tf.LENSES) * (1 + len(tf.METHODS) * len(tf.TRACKS))
+    assert {r["method"] for r in tf.fit_table(study)} == set(tf.METHODS)
+    assert len(tf.score_table(study)) == len(study["rows"]) + len(study["reference_rows"])
+    bad = tmp_path / "tape_fade.json"
+    bad.write_text('{"rows": [{"method": "m", "track": "t", "seed": 0}]}')
+    with pytest.raises(DataError, match="not a tape-fade study"):
+        tf.load_export(bad)

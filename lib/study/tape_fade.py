@@ -39,7 +39,6 @@ import numpy as np
 
 from lib import cache, config
 from lib.errors import ConfigError, DataError, one_line
-from lib.io import atomic_write
 
 EXPORT_PATH = Path(__file__).resolve().parents[2] / "docs" / "studies" / "tape_fade.json"
 """Where ``--export`` writes the study."""
@@ -245,6 +244,72 @@ def run(profile=None, real_root: Path | None = None, seeds=(0,), methods=("conne
             "fit": fit_rows({m: f for m, (_, f) in cands.items()}), "profiles": profiles,
             "reach": reach_rows(root, sets), "labels": label_rows(sets), "rows": rows,
             "reference_rows": reference_rows(seeds)}
+
+
+def load_export(path: Path = EXPORT_PATH) -> dict:
+    """The exported study at ``path``; DataError naming the file when it is missing or malformed
+    (:func:`lib.study.calibration_ablation.recorded_rows`'s checks, plus its profiles and reach)."""
+    from lib.study.calibration_ablation import recorded_rows
+    doc = recorded_rows(path, "python -m lib.study.tape_fade --seeds 0 1 --export", ("method", "track", "seed"))
+    if not isinstance(doc.get("profiles"), dict) or not isinstance(doc.get("reach"), list):
+        raise DataError(f"{path}: not a tape-fade study (needs its profiles and reach rows)")
+    return doc
+
+
+def profile_figure(study: dict, lens: str = "left"):
+    """The tape's median S and V by distance on ``lens``, measured two ways (left: the tape's
+    connected pixels; right: only those inside the loose window), for the real training folders
+    and for frames rendered with each method's sheen. Returns the figure."""
+    import matplotlib.pyplot as plt
+    if lens not in study["profiles"]:
+        raise ConfigError(f"profile_figure: lens must be one of {sorted(study['profiles'])}, not {lens!r}")
+    fig, axes = plt.subplots(2, 2, figsize=(10.5, 6.2), sharex=True)
+    for col, (extent, title) in enumerate((("connected", "the tape's connected pixels"),
+                                           ("loose", "only the pixels inside the loose window"))):
+        prof = study["profiles"][lens][extent]
+        for name, bands in prof.items():
+            rows = [(0.5 * sum(int(v) for v in b["band"].split("-")), b["S"], b["V"]) for b in bands if b["px"] > 0]
+            x, sat, val = (np.array(c, float) for c in zip(*rows)) if rows else ([], [], [])
+            style = dict(color="k", marker="o") if name == "real" else dict(marker="s", ls="--")
+            label = "real training folders" if name == "real" else f"rendered, sheen fitted by {name}"
+            axes[0, col].plot(x, sat, ms=4, label=label, **style)
+            axes[1, col].plot(x, val, ms=4, label=label, **style)
+        axes[0, col].set_title(f"measured on {title}", fontsize=9)
+        axes[1, col].set_xlabel("224x224 crop row, band centre (far → near)")
+        axes[0, col].set_ylabel("tape S, median (0-255)")
+        axes[1, col].set_ylabel("tape V, median (0-255)")
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle(f"The tape's colour by distance, {lens} lens: a median inside the loose window hides the far fade",
+                 fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def reach_table(study: dict) -> list[dict]:
+    """The study's :func:`reach_rows` as a short table (rounded)."""
+    out = []
+    for r in study["reach"]:
+        out.append({"frames": r["source"], "lens": r["lens"], "line found %": round(r["found_%"], 1),
+                    "contour top row (jitter)": f"{r['top_row']:.0f} ({r['top_row_jitter']:.2f})",
+                    "e jitter px": round(r["e_px_jitter"], 2),
+                    **{k.replace("loose px", "loose-window px per frame, crop rows"): round(v, 1)
+                       for k, v in r.items() if k.startswith("loose px")}})
+    return out
+
+
+def fit_table(study: dict) -> list[dict]:
+    """The study's fitted sheen per method and lens (rounded)."""
+    return [{"method": r["method"], "lens": r["lens"], "Fresnel scale k": round(r["k"], 2),
+             "mirrored grey g": round(r["g"], 1), "tape S": round(r["tape S"], 1), "tape V": round(r["tape V"], 1),
+             "rms rendered (grey levels)": round(r["rms rendered"], 2)} for r in study["fit"]]
+
+
+def score_table(study: dict) -> list[dict]:
+    """The sim-trained CNN-LSTM's real-frame scores per method, track and seed: the study's rows
+    and the committed reference rows of the first method (MSE rad²)."""
+    keys = ("test_mse_rad2", "test_left_mse_rad2", "test_right_mse_rad2", "october_mse_rad2")
+    return [{"sheen fitted by": r["method"], "sets on the": r["track"], "seed": r["seed"],
+             **{k: r[k] for k in keys}} for r in [*study["rows"], *study.get("reference_rows", [])]]
 
 
 def export(study: dict, path: Path = EXPORT_PATH, command: str = "") -> Path:
