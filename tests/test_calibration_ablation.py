@@ -116,7 +116,11 @@ def test_recorded_rows_export_and_agreement(tmp_path):
     default = config.PROFILES["default"]
     assert "reproduces" in abl.agreement(_doc(), s2r, default)
     off = {**s2r, "test, both lenses": {"mse": 0.021}}
-    assert "does NOT reproduce" in abl.agreement(_doc(), off, default)
+    assert "data version x" in abl.agreement(_doc(), off, default)            # another simulator's study
+    same_sets = {**_doc(), "data_version": abl.data_version(default)}
+    assert "recipe changed" in abl.agreement(same_sets, off, default)         # 5 %: not a machine's rounding
+    close = {**s2r, "cross-day (left)": {"mse": 0.007 * 1.0007}}
+    assert "agrees with the study's calibrated row within 0.07 %" in abl.agreement(same_sets, close, default)
     assert "not this run's model" in abl.agreement(_doc(), s2r, config.PROFILES["smoke"])
 
 

@@ -239,7 +239,10 @@ def recorded_rows(path: Path = EXPORT_PATH,
 
 def agreement(study: dict, s2r: dict, profile: Profile) -> str:
     """One line: does this run's calibrated model (``s2r``: :func:`lib.study.protocol.real_results`
-    of ``cnn_lstm_sim``) reproduce the study's "calibrated" row? (Only in the study's profile.)"""
+    of ``cnn_lstm_sim``) reproduce the study's "calibrated" row? (Only in the study's profile.)
+    Equal to 6 digits: it does; recorded on other simulated sets (another data version): it
+    cannot; within :data:`MACHINE_TOLERANCE` on the same sets: the same simulator and recipe on
+    another machine (float rounding in the training moves the last digits); else it does not."""
     ref = next((r for r in study["rows"] if r["step"] == "calibrated"), None)
     if ref is None:
         return "the recorded study has no calibrated row to compare with"
@@ -248,12 +251,25 @@ def agreement(study: dict, s2r: dict, profile: Profile) -> str:
                 f"{profile.name!r}: its calibrated row is not this run's model")
     mine = (s2r["test, both lenses"]["mse"], s2r["cross-day (left)"]["mse"])
     theirs = (ref["test_mse_rad2"], ref["october_mse_rad2"])
-    same = all(abs(a - b) <= 1e-9 + 1e-6 * abs(b) for a, b in zip(mine, theirs))
-    return ("this run's enriched model reproduces the study's calibrated row (test and October MSE "
-            "equal to 6 digits)" if same else
-            f"this run's enriched model does NOT reproduce the study's calibrated row: test "
-            f"{mine[0]:.4g} vs {theirs[0]:.4g}, October {mine[1]:.4g} vs {theirs[1]:.4g} rad² "
-            "(the simulator or the recipe changed since the study: run it again)")
+    if all(abs(a - b) <= 1e-9 + 1e-6 * abs(b) for a, b in zip(mine, theirs)):
+        return "this run's enriched model reproduces the study's calibrated row (test and October MSE equal to 6 digits)"
+    both = f"test {mine[0]:.4g} vs {theirs[0]:.4g}, October {mine[1]:.4g} vs {theirs[1]:.4g} rad²"
+    ours = data_version(profile)
+    if study.get("data_version") not in (None, ours):
+        return (f"this run's enriched model does NOT reproduce the study's calibrated row ({both}): the "
+                f"study was recorded on the simulated sets of data version {study['data_version']}, this run's are {ours}")
+    rel = max(abs(a - b) / max(abs(b), 1e-12) for a, b in zip(mine, theirs))
+    if rel <= MACHINE_TOLERANCE:
+        return (f"this run's enriched model agrees with the study's calibrated row within {100 * rel:.2g} % "
+                f"({both}): the same sets and recipe, trained on another machine (float rounding in the "
+                "training moves the last digits; docs/DECISIONS.md, \"Determinism across processes\")")
+    return (f"this run's enriched model does NOT reproduce the study's calibrated row ({both}): the "
+            "recipe changed since the study: run it again")
+
+
+MACHINE_TOLERANCE = 0.01
+"""Largest relative difference of :func:`agreement`'s MSEs read as another machine's rounding
+(measured: 0.07 % on the October folder between two 2-core machines)."""
 
 
 def ablation_figure(rows: list[dict], constant_mse: float | None = None):
