@@ -219,7 +219,7 @@ def run(profile=None, real_root: Path | None = None, seeds=(0,), methods=("conne
     """The whole study: both methods' fits, their profiles measured both ways, the reach and the
     labels of each method's sets on each track, and one probe row per training seed for each of
     ``methods`` on each of ``tracks``."""
-    from lib.study.protocol import real_paths, require_real_root
+    from lib.study.protocol import require_real_root
     from lib.study.recording import data_version
     from lib.study import tape_sheen as ts
     from lib.sim.camera import StereoCamera
@@ -227,13 +227,13 @@ def run(profile=None, real_root: Path | None = None, seeds=(0,), methods=("conne
     methods = [m for m in methods if check_method(m)]
     tracks = [t for t in tracks if check_track(t)]
     root = Path(real_root) if real_root is not None else require_real_root("tape_fade")
-    folders = real_paths(root)["train"]
     cands = {m: fit_candidate(root, m) for m in METHODS}
+    fitted_on = {opts["extent"]: m for m, opts in METHODS.items()}   # each extent's real profile, as fitted
     profiles = {}
     for lens in LENSES:
         profiles[lens] = {}
         for extent in ("connected", "loose"):
-            profiles[lens][extent] = {"real": ts.real_profile(folders, lens, 1, extent), **{
+            profiles[lens][extent] = {"real": cands[fitted_on[extent]][1][lens]["profile"], **{
                 m: ts.render_check(lens, camera=StereoCamera("paper", seed=0, calibration=cal), extent=extent)
                 for m, (cal, _) in cands.items()}}
     sets = {f"{m}, {t}": candidate_sets(profile, cal, sets_tag(fits, t), t)
