@@ -230,12 +230,12 @@ def run(profile=None, real_root: Path | None = None, seeds=(0,), methods=("conne
     cands = {m: fit_candidate(root, m) for m in METHODS}
     fitted_on = {opts["extent"]: m for m, opts in METHODS.items()}   # each extent's real profile, as fitted
     profiles = {}
-    for lens in LENSES:
-        profiles[lens] = {}
-        for extent in ("connected", "loose"):
-            profiles[lens][extent] = {"real": cands[fitted_on[extent]][1][lens]["profile"], **{
-                m: ts.render_check(lens, camera=StereoCamera("paper", seed=0, calibration=cal), extent=extent)
-                for m, (cal, _) in cands.items()}}
+    for lens in LENSES:   # each lens's frames rendered once (a fresh camera: its own noise stream), measured both ways
+        crops = {m: ts.sim_crops(lens=lens, camera=StereoCamera("paper", seed=0, calibration=cal))
+                 for m, (cal, _) in cands.items()}
+        profiles[lens] = {extent: {"real": cands[fitted_on[extent]][1][lens]["profile"],
+                                   **{m: ts.band_profile(c, extent) for m, c in crops.items()}}
+                          for extent in ("connected", "loose")}
     sets = {f"{m}, {t}": candidate_sets(profile, cal, sets_tag(fits, t), t)
             for m, (cal, fits) in cands.items() for t in TRACKS}
     rows = [probe_row(profile, *cands[m], root, seed, progress, m, t) for m in methods for t in tracks for seed in seeds]
