@@ -122,6 +122,10 @@ def test_recorded_rows_export_and_agreement(tmp_path):
     close = {**s2r, "cross-day (left)": {"mse": 0.007 * 1.0007}}
     assert "agrees with the study's calibrated row within 0.07 %" in abl.agreement(same_sets, close, default)
     assert "not this run's model" in abl.agreement(_doc(), s2r, config.PROFILES["smoke"])
+    other = {**_doc(), "rows": [{"input": "frames"}]}                          # another study's row of model 2
+    assert "no calibrated row" in abl.agreement(other, s2r, default)
+    ref = {"test_mse_rad2": 0.02, "october_mse_rad2": 0.007}
+    assert "reproduces" in abl.agreement(other, s2r, default, ref=ref)
 
 
 def test_ablation_figure_has_labelled_axes():

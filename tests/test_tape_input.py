@@ -202,6 +202,24 @@ def test_load_export_names_the_file(tmp_path):
         ti.load_export(bad)
 
 
+def test_the_inputs_figure_shows_every_input_and_the_frame_row_is_model_2():
+    import matplotlib
+    matplotlib.use("Agg")
+    study = {"rows": [{"input": "frames", "sets": "calibrated", "seed": 1, "cut_row": None, "test_mse_rad2": 0.02},
+                      {"input": "frames", "sets": "64 random layouts", "seed": 0, "cut_row": None},
+                      {"input": "frames", "sets": "calibrated", "seed": 0, "cut_row": None, "test_mse_rad2": 0.03},
+                      {"input": "tape mask, near rows", "sets": "calibrated", "seed": 0, "cut_row": 121}]}
+    assert ti.frames_row(study, 0)["test_mse_rad2"] == 0.03 and ti.frames_row(study, 5) is None
+    img = tape_crop()
+    fig = ti.inputs_figure([("a", img), ("b", img)], study)
+    axes = fig.axes
+    assert len(axes) == 2 * len(ti.INPUTS) and [a.get_title() for a in axes[:4]] == list(ti.INPUTS)
+    assert axes[0].get_ylabel() == "a" and "crop row 121" in fig._suptitle.get_text()
+    shown = axes[3].get_images()[0].get_array()                         # the near mask: nothing above row 121
+    assert not np.asarray(shown)[:121].any() and np.asarray(shown)[121:, 100:112].all()
+    assert np.array_equal(np.asarray(axes[0].get_images()[0].get_array()), img[..., ::-1])   # the frame, as RGB
+
+
 def test_the_tape_is_found_on_real_frames_of_both_lenses(real_root):
     from lib.data.sources import load_logs
     from lib.study.protocol import real_paths

@@ -237,13 +237,14 @@ def recorded_rows(path: Path = EXPORT_PATH,
     return doc
 
 
-def agreement(study: dict, s2r: dict, profile: Profile) -> str:
+def agreement(study: dict, s2r: dict, profile: Profile, ref: dict | None = None) -> str:
     """One line: does this run's calibrated model (``s2r``: :func:`lib.study.protocol.real_results`
-    of ``cnn_lstm_sim``) reproduce the study's "calibrated" row? (Only in the study's profile.)
+    of ``cnn_lstm_sim``) reproduce the study's "calibrated" row (or ``ref``, another study's row of
+    that model)? (Only in the study's profile.)
     Equal to 6 digits: it does; recorded on other simulated sets (another data version): it
     cannot; within :data:`MACHINE_TOLERANCE` on the same sets: the same simulator and recipe on
     another machine (float rounding in the training moves the last digits); else it does not."""
-    ref = next((r for r in study["rows"] if r["step"] == "calibrated"), None)
+    ref = ref or next((r for r in study["rows"] if r.get("step") == "calibrated"), None)
     if ref is None:
         return "the recorded study has no calibrated row to compare with"
     if study.get("profile") != profile.name:

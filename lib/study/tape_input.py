@@ -34,6 +34,7 @@ only score. Nothing in the simulator or the recorded sets changes.
 ``docs/studies/tape_input.json``); each new row trains a CNN-LSTM (about 5 min on 2 cores).
 ``--sets`` trains on other sets (:data:`SETS`); ``--closed-loop`` drives the calibrated sets'
 frame and near-mask models on the paper track (:func:`closed_loop`, about 5 min on 2 cores).
+Notebook 03 shows the export (:func:`rows_table`, :func:`inputs_figure`, the closed-loop summary).
 """
 from __future__ import annotations
 
@@ -354,6 +355,31 @@ def rows_table(rows: list[dict]) -> list[dict]:
                     "r left / right": f"{s['test left']['corr']:.2f} / {s['test right']['corr']:.2f}",
                     "bias left / right, rad": f"{s['test left']['bias_rad']:+.3f} / {s['test right']['bias_rad']:+.3f}"})
     return out
+
+
+def frames_row(study: dict, seed: int) -> dict | None:
+    """The study's row of the calibrated frame model (``"frames"`` on the calibrated sets) at
+    ``seed``: notebook 03's model 2, read back (None when the study has none)."""
+    return next((r for r in study["rows"] if r["input"] == "frames" and r["seed"] == seed
+                 and r.get("sets", "calibrated") == "calibrated"), None)
+
+
+def inputs_figure(frames: list, study: dict):
+    """Each ``(caption, 224x224 BGR crop)`` of ``frames`` (one figure row) through every input of
+    :data:`INPUTS` (one column), the near mask cut at the exported ``study``'s ``cut_row``."""
+    import matplotlib.pyplot as plt
+    row = next(r["cut_row"] for r in study["rows"] if r.get("cut_row") is not None)
+    fig, axes = plt.subplots(len(frames), len(INPUTS), figsize=(2.4 * len(INPUTS), 2.5 * len(frames)), squeeze=False)
+    for ax_row, (caption, crop) in zip(axes, frames):
+        for ax, name in zip(ax_row, INPUTS):
+            fn = input_fn(name, row)
+            ax.imshow(cv2.cvtColor(crop if fn is None else fn(crop), cv2.COLOR_BGR2RGB))
+            ax.set(xticks=[], yticks=[]), ax.set_title(name, fontsize=8)
+        ax_row[0].set_ylabel(caption, fontsize=7)
+    fig.suptitle(f"What each input shows the CNN-LSTM (224x224 crops; near rows: cleared above crop row {row})",
+                 fontsize=10)
+    fig.tight_layout()
+    return fig
 
 
 def load_export(path: Path = EXPORT_PATH) -> dict:
