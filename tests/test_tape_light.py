@@ -218,3 +218,9 @@ def test_without_the_real_data_the_command_says_so_in_one_line(monkeypatch, caps
     assert tl._cli([]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "tape_light" in err[0] and "RACECAR_REAL_DATA" in err[0]
+
+
+def test_negative_seeds_get_one_line(capsys):
+    assert tl._cli(["--seeds", "-1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--seeds" in err[0]

@@ -26,10 +26,12 @@ reflections scaled down. A grid of candidates (:data:`AMPLITUDES` x :data:`GLOSS
 folders' statistics (:data:`MATCH_SCALES`, :func:`match_score`), never against the labels, which
 are recorded beside. With ``--seeds`` the best candidate's four sets are recorded
 (:func:`light_sets`) and the calibration ablation's CNN-LSTM is trained on them and scored on the
-real folders (:func:`scored_row`), beside the calibrated sets' rows at the same seeds. Nothing in
+real folders (:func:`scored_row`), beside the calibrated sets' rows at the same seeds; with
+``--gloss-alone`` also on sets with the candidate's gloss and no light (what the light itself
+does), and with the seeds a drifting exposure on the calibrated sets (:func:`exposure_row`). Nothing in
 the simulator or the recorded sets changes.
 
-``python -m lib.study.tape_light [--seeds 0 1] [--export]`` (about 6 min on 2 cores with the
+``python -m lib.study.tape_light [--seeds 0 1] [--gloss-alone] [--export]`` (about 6 min on 2 cores with the
 far-fade study's sets recorded, then about 10 min per seed) writes ``docs/studies/tape_light.json``.
 """
 from __future__ import annotations
@@ -320,6 +322,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog=COMMAND, description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", type=int, nargs="*", default=[],
                     help="train the best light candidate's CNN-LSTM at these seeds (about 10 min each; default none)")
+    ap.add_argument("--gloss-alone", action="store_true",
+                    help="also train on sets with the best candidate's gloss and no room light (what the light itself does)")
     ap.add_argument("--export", action="store_true", help=f"write {EXPORT_PATH.name} under docs/studies")
     args = ap.parse_args(argv)
     if any(s < 0 for s in args.seeds):
@@ -331,8 +335,10 @@ def main(argv=None) -> int:
     for r in study["rows"] + study["light"]:
         print(json.dumps(r), flush=True)
     best = best_light(study)
-    study["scored"] = [scored_row(profile, best["amplitude"], best["gloss_factor"], root, s)
-                       for s in args.seeds if best["amplitude"] > 0]
+    cands = [(best["amplitude"], best["gloss_factor"])] if best["amplitude"] > 0 else []
+    if args.gloss_alone and best["gloss_factor"] != 1.0:
+        cands.append((0.0, best["gloss_factor"]))
+    study["scored"] = [scored_row(profile, a, g, root, s) for a, g in cands for s in args.seeds]
     study["exposure"] = [exposure_row(study, profile, root, s) for s in args.seeds]
     study["reference_rows"] = [r for r in reference_rows(args.seeds) if r["track"] == TRACKS[0]]
     for r in study["scored"] + study["exposure"]:
