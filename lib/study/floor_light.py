@@ -126,6 +126,7 @@ LIGHT_SCALE_M = 3.0
 """Feature size of the room-light probe's field, m: about the real loop's diameter (the real
 floor's brightness is anti-correlated half a lap apart), a prior, not fitted."""
 
+
 def light_field(tex, amplitude: float, scale_m: float = LIGHT_SCALE_M, seed: int = 0) -> np.ndarray:
     """(H, W) float32 multiplicative light over floor texture ``tex``: 1 + ``amplitude`` x a
     smooth world-fixed field of unit sd and feature size ``scale_m`` (``make_rng(seed,
@@ -184,11 +185,13 @@ def exposure_logs(logs: list, seed: int, sd: float, tau_s: float) -> list:
         rng = config.make_rng(seed, "exposure", i)
         order = np.argsort(log.stamps_ns, kind="stable")
         dt = np.diff(log.stamps_ns[order] / 1e9, prepend=log.stamps_ns[order][0] / 1e9)
-        x, gains = float(rng.standard_normal()), np.empty(len(log))
+        x, gains = float(rng.standard_normal()), np.empty(len(log), np.float32)
         for k, j in enumerate(order):
             a = math.exp(-max(dt[k], 0.0) / tau_s)
             x = a * x + math.sqrt(1 - a * a) * float(rng.standard_normal())
             gains[j] = math.exp(sd * x)
-        imgs = np.clip(log.images.astype(np.float32) * gains[:, None, None, None].astype(np.float32) + 0.5, 0, 255)
-        out.append(replace(log, images=imgs.astype(np.uint8)))
+        imgs = np.empty_like(log.images)   # frame by frame: a float copy of a whole set would take GBs
+        for j, (im, g) in enumerate(zip(log.images, gains)):
+            imgs[j] = np.clip(im.astype(np.float32) * g + np.float32(0.5), 0, 255).astype(np.uint8)
+        out.append(replace(log, images=imgs))
     return out

@@ -220,7 +220,9 @@ def exposure_row(study: dict, profile, real_root: Path, seed: int, progress: boo
 
 
 def run(profile=None, real_root: Path | None = None) -> dict:
-    """The whole study: the real rows, the recorded sets' rows and the mirror probe."""
+    """The study's measurements: the real rows, the recorded sets' rows, the mirror probe and the
+    room-light candidates (:func:`light_rows`, matched to the real rows), with the real PD run's
+    labels; the trained rows are :func:`main`'s (``--seeds``)."""
     from lib.study import tape_fade as tf
     from lib.study.protocol import require_real_root
     from lib.study.recording import data_version, ensure_datasets
