@@ -98,6 +98,24 @@ def follow_stats(levels: np.ndarray, t_s: np.ndarray | None = None) -> dict:
 
 
 @contextlib.contextmanager
+def _painted_then(post):
+    """Inside the block :func:`lib.sim.camera.paint_tape` returns its image passed through
+    ``post(tex, img)`` (in place), for every camera that paints its own tape; restored on exit."""
+    from lib.sim import camera
+    saved = camera.paint_tape
+
+    def paint(tex, look, gains=(1.0, 1.0, 1.0), inplace: bool = False):
+        img = saved(tex, look, gains, inplace)
+        post(tex, img)
+        return img
+    camera.paint_tape = paint
+    try:
+        yield
+    finally:
+        camera.paint_tape = saved
+
+
+@contextlib.contextmanager
 def mirrored(beta: float):
     """Inside the block every camera that paints its tape (one built with a calibration) adds
     ``beta`` times the floor's grey deviation under each tape texel (from the tape texels' mean,
@@ -105,21 +123,14 @@ def mirrored(beta: float):
     reflections. Restored on exit, also after an error; this process only."""
     if not (np.isfinite(beta) and 0.0 <= beta <= 2.0):
         raise ConfigError(f"mirrored: beta {beta!r} must be in 0..2")
-    from lib.sim import camera
-    saved = camera.paint_tape
 
-    def paint(tex, look, gains=(1.0, 1.0, 1.0), inplace: bool = False):
-        img = saved(tex, look, gains, inplace)
+    def post(tex, img):
         if beta:
             grey = tex.tape_floor.astype(np.float32).mean(axis=1)
             d = (grey - grey.mean()) * float(beta) * tex.tape_alpha
             img[tex.tape_idx] = np.clip(np.round(img[tex.tape_idx] + d[:, None]), 0, 255).astype(np.uint8)
-        return img
-    camera.paint_tape = paint
-    try:
+    with _painted_then(post):
         yield
-    finally:
-        camera.paint_tape = saved
 
 
 LIGHT_SCALE_M = 3.0
@@ -151,26 +162,24 @@ def room_light(amplitude: float, gloss_factor: float = 1.0, scale_m: float = LIG
     for name, v, hi in (("amplitude", amplitude, 0.5), ("gloss_factor", gloss_factor, 2.0), ("scale_m", scale_m, 50.0)):
         if not (np.isfinite(v) and 0.0 <= v <= hi):
             raise ConfigError(f"room_light: {name} {v!r} must be in 0..{hi:g}")
-    from lib.sim import camera, texture
+    from lib.sim import texture
     from lib.sim.calib import load_calibration
     from lib.study.tape_fade import rendered_with
-    saved_paint, saved_gloss, fields = camera.paint_tape, texture.GLOSS, {}
+    saved_gloss, fields = texture.GLOSS, {}
 
-    def paint(tex, look, gains=(1.0, 1.0, 1.0), inplace: bool = False):
-        img = saved_paint(tex, look, gains, inplace)
+    def post(tex, img):
         if amplitude > 0:
             f = fields.get(tex.key)
             if f is None:
                 f = fields[tex.key] = light_field(tex, amplitude, scale_m, seed)
             img[:] = np.clip(img * f[..., None] + 0.5, 0, 255).astype(np.uint8)
-        return img
-    texture.GLOSS, camera.paint_tape = saved_gloss * float(gloss_factor), paint
+    texture.GLOSS = saved_gloss * float(gloss_factor)
     texture._CACHE.clear()
     try:
-        with rendered_with(load_calibration()):
+        with _painted_then(post), rendered_with(load_calibration()):
             yield
     finally:
-        camera.paint_tape, texture.GLOSS = saved_paint, saved_gloss
+        texture.GLOSS = saved_gloss
         texture._CACHE.clear()
 
 

@@ -55,12 +55,17 @@ COMMAND = "python -m lib.study.tape_light"
 LENSES = ("left", "right")
 
 
+def _crops(images) -> list:
+    """``images`` as 224x224 crops: real ones as they are, simulated ones through the real crop
+    format (:func:`lib.data.dataset.to_real_format`)."""
+    from lib.data.dataset import to_real_format
+    return [im if im.shape[:2] == (224, 224) else to_real_format(im) for im in images]
+
+
 def log_row(source: str, lens: str, log) -> dict:
     """:func:`follow_stats` of one DriveLog's ``lens`` frames (simulated ones through the real
     crop format first), with its stamps."""
-    from lib.data.dataset import to_real_format
-    crops = [im if im.shape[:2] == (224, 224) else to_real_format(im) for im in log.images]
-    return {"source": source, "lens": lens, **follow_stats(frame_levels(crops), log.stamps_ns / 1e9)}
+    return {"source": source, "lens": lens, **follow_stats(frame_levels(_crops(log.images)), log.stamps_ns / 1e9)}
 
 
 def real_rows(root: Path, lenses=LENSES) -> list[dict]:
@@ -282,7 +287,6 @@ def series_figure(real_root: Path | None, profile=None, seconds: float = 40.0):
     lens; when ``real_root`` is given) and of the recorded ``pd_train``'s first bag
     (:func:`lib.study.floor_light.frame_levels`); returns the figure."""
     import matplotlib.pyplot as plt
-    from lib.data.dataset import to_real_format
     from lib.data.sources import load_logs
     from lib.study.recording import ensure_datasets
     runs = []
@@ -295,8 +299,7 @@ def series_figure(real_root: Path | None, profile=None, seconds: float = 40.0):
         order = np.argsort(log.stamps_ns, kind="stable")
         t = (log.stamps_ns[order] - log.stamps_ns[order][0]) / 1e9
         keep = order[t <= seconds]
-        crops = [log.images[i] if log.images[i].shape[:2] == (224, 224) else to_real_format(log.images[i]) for i in keep]
-        lv = frame_levels(crops)
+        lv = frame_levels(_crops(log.images[keep]))
         for j, (label, style) in enumerate((("floor, crop rows 160-224", "k-"), ("tape, near band", "r-"),
                                             ("tape, mid band", "m--"))):
             ax.plot(t[t <= seconds], lv[:, j], style, lw=1, label=label)
